@@ -1,0 +1,245 @@
+"""``rowbayes`` command line: a thin shell over the library.
+
+User mistakes print one line, ``rowbayes: error: ...``, and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from ._errors import InputError
+
+__all__ = ["main"]
+
+EXIT_USAGE = 2
+
+
+def _configure_jax(host_devices: int | None = None) -> None:
+    """Global JAX/NumPyro settings, made here and in tests/conftest.py only (never at import)."""
+    n = host_devices or min(os.cpu_count() or 1, 4)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
+def _parse_set(items: list[str]) -> dict[str, object]:
+    """``name=value`` pairs from ``--set``; numbers become floats, other values stay strings."""
+    out: dict[str, object] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise InputError(f"--set {item!r} is not name=value", fix="e.g. --set alpha=1.5")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            out[name.strip()] = value.strip()
+    return out
+
+
+def _params(preset_name: str, overrides: dict[str, object]):
+    from .sim import preset
+
+    try:
+        return preset(preset_name, **overrides)
+    except (ValueError, TypeError) as err:
+        raise InputError(str(err), fix="see `rowbayes simulate --help` and the README's table")
+
+
+# ---------------------------------------------------------------------------------------------
+def _cmd_simulate(args) -> int:
+    import jax
+    import pandas as pd
+
+    from ._atomic import check_writable, write_table
+    from .sim import SEED_MOCK_REAL, corrupt_imu, simulate, steady_state, synthetic_imu
+
+    out = check_writable(args.out, args.force)
+    if args.mock_real is not None and args.steady:
+        raise InputError("--mock-real needs a transient run", fix="drop --steady")
+    p = _params(args.preset, _parse_set(args.set))
+    try:
+        if args.steady:
+            motion = steady_state(
+                p, n_drive=args.n_drive, n_recovery=args.n_recovery, model=args.model
+            )
+        else:
+            motion = simulate(p, args.duration, args.dt, model=args.model)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    cols = motion.columns()
+    imu = synthetic_imu(motion, p, convention=args.imu_convention)
+    if args.mock_real is not None:
+        imu = corrupt_imu(jax.random.key(args.mock_real), imu, SEED_MOCK_REAL)
+    df = pd.DataFrame(cols)
+    for k in ("ax", "ay", "az", "gx", "gy", "gz"):
+        df[k] = pd.Series(imu[k]).to_numpy()
+    write_table(df, out, force=args.force)
+    if args.steady:
+        msg = (
+            f"steady stroke: v_mean={float(motion.v_mean):.4f} m/s, "
+            f"power={float(motion.power):.0f} W, "
+            f"W_dist/E_in={float(motion.disturbance_fraction):.4f}, "
+            f"residual={float(motion.residual):.1e}"
+        )
+    else:
+        msg = f"{df.shape[0]} rows, {float(df.t.iloc[-1]):.2f} s simulated"
+    print(f"wrote {out}: {msg}", file=sys.stderr)
+    return 0
+
+
+def _cmd_figures(args) -> int:
+    from .report import FIGURES, make_figures
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        clash = [n for n, _ in FIGURES.values() if (out / n).exists()]
+        if clash:
+            raise InputError(
+                f"figures already there ({clash[0]}, ...)",
+                path=out,
+                fix="pass --force to overwrite them",
+            )
+    for path in make_figures(out, args.preset):
+        print(path)
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    import jax
+    import pandas as pd
+
+    from ._atomic import write_table
+    from .report import make_figures
+    from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.force:
+        raise InputError(
+            "demo output folder is not empty",
+            path=out,
+            fix="pass --force to overwrite, or choose another --out",
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name in ("seed", "8+"):
+        fig_dir = out / "figures" / name.replace("+", "plus")
+        paths = make_figures(fig_dir, name)
+        print(f"[{name}] {len(paths)} figures in {fig_dir}")
+        p = preset(name)
+        st = steady_state(p)
+        rows.append(
+            {
+                "preset": name,
+                "stroke_rate_spm": float(p.stroke_rate_spm),
+                "v_mean_mps": float(st.v_mean),
+                "v_min_mps": float(st.v.min()),
+                "v_max_mps": float(st.v.max()),
+                "split_500m_s": 500.0 / float(st.v_mean),
+                "power_w": float(st.power),
+                "pitch_pp_deg": float((st.theta.max() - st.theta.min()) * 180 / 3.141592653589793),
+                "W_dist_over_E_in": float(st.disturbance_fraction),
+            }
+        )
+    summary = pd.DataFrame(rows)
+    write_table(summary, out / "steady_state_summary.csv", force=True)
+    print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    p = preset("seed")
+    imu = corrupt_imu(jax.random.key(7), synthetic_imu(simulate(p, 60.0, 0.01), p), SEED_MOCK_REAL)
+    write_table(pd.DataFrame(imu), out / "synthetic_session_mock_real.csv", force=True)
+    print(f"synthetic mock-real IMU session: {out / 'synthetic_session_mock_real.csv'}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="rowbayes",
+        description="Rowing sensor data to calibrated, uncertainty-aware decisions.",
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser(
+        "simulate",
+        help="simulate a boat and write a time series table",
+        description="Simulate the seed's baseline or multibody model and write "
+        "one row per time step (or per node of one steady stroke) with a synthetic "
+        "hull IMU. Units: SI (s, m, m/s, rad, N, J).",
+    )
+    s.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    s.add_argument("--model", choices=("baseline", "multibody"), default="multibody")
+    s.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
+    s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (at most T/20)")
+    s.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a parameter, e.g. --set alpha=1.5 (repeatable)",
+    )
+    s.add_argument(
+        "--steady",
+        action="store_true",
+        help="write one periodic steady-state stroke instead of a transient",
+    )
+    s.add_argument("--n-drive", type=int, default=64, help="steady state: RK4 steps on the drive")
+    s.add_argument(
+        "--n-recovery", type=int, default=64, help="steady state: RK4 steps on the recovery"
+    )
+    s.add_argument(
+        "--imu-convention",
+        choices=("sensor", "seed"),
+        default="sensor",
+        help="sensor: specific force, az=+9.81 at rest (default); seed: the listing's",
+    )
+    s.add_argument(
+        "--mock-real",
+        type=int,
+        default=None,
+        metavar="SEED",
+        help="corrupt the IMU with the seed's bias/drift/noise (PRNG seed)",
+    )
+    s.add_argument("--out", required=True, help="output .csv or .parquet")
+    s.add_argument("--force", action="store_true", help="overwrite an existing output")
+    s.set_defaults(func=_cmd_simulate)
+
+    f = sub.add_parser(
+        "figures",
+        help="regenerate the seed paper's figures 1-8",
+        description="Regenerate the seed paper's simulator figures 1-8 as PNGs.",
+    )
+    f.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    f.add_argument("--out", required=True, help="output folder")
+    f.add_argument("--force", action="store_true", help="overwrite existing figures")
+    f.set_defaults(func=_cmd_figures)
+
+    d = sub.add_parser(
+        "demo",
+        help="run the main job on embedded defaults",
+        description="Figures for both presets, a steady-state summary table and a "
+        "synthetic mock-real IMU session.",
+    )
+    d.add_argument("--out", default="demo_out", help="output folder")
+    d.add_argument("--force", action="store_true", help="overwrite an existing demo output")
+    d.set_defaults(func=_cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``rowbayes`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    _configure_jax()
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"rowbayes: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

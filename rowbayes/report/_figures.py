@@ -1,0 +1,250 @@
+"""The seed paper's simulator figures 1–8, regenerated (the only module that draws)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..sim import Params, preset, replace, simulate, steady_state
+from ..sim._forcing import shape_mean
+
+__all__ = ["make_figures", "FIGURES", "figure_params", "smoothness_sweep"]
+
+#: File name and caption of each figure, in the paper's numbering.
+FIGURES = {
+    1: ("fig1_baseline_speed_profile.png", "Baseline 1D surge model speed profile (Part I)"),
+    2: ("fig2_energy_budget.png", "Cumulative energy input, drag dissipation and kinetic energy"),
+    3: ("fig3_kd_rate_sweep.png", "Baseline sweep over effective drag k_d and stroke rate"),
+    4: ("fig4_baseline_speed_time.png", "Baseline surge speed from rest into the limit cycle"),
+    5: ("fig5_energy_accounting.png", "Energy accounting E_in = E_drag + ΔE_k"),
+    6: ("fig6_sensitivity.png", "Sensitivity to drag coefficient, mass and stroke rate"),
+    7: ("fig7_multibody_pitch_speed.png", "Multibody surrogate: surge speed, pitch, pitch rate"),
+    8: ("fig8_smoothness_sweep.png", "Recovery smoothness sweep in the multibody surrogate"),
+}
+
+# run_all.py's overrides of the listing defaults for the paper figures (seed preset only).
+_RUN_ALL = {"F_peak": 3200.0, "beta_a": 2.6, "beta_b": 3.2}
+_RUN_ALL_MULTIBODY = {"recovery_shape": "blend", "recovery_blend": 0.25}
+
+
+def figure_params(preset_name: str, model: str) -> Params:
+    """Parameters the figures use: run_all.py's overrides for ``seed``, the preset otherwise."""
+    if preset_name != "seed":
+        return preset(preset_name)
+    over = dict(_RUN_ALL)
+    if model == "multibody":
+        over |= _RUN_ALL_MULTIBODY
+    return preset("seed", **over)
+
+
+def smoothness_sweep(p: Params, blends) -> dict[str, np.ndarray]:
+    """Steady-state disturbance metrics over the recovery blend (0 = cosine, 1 = quintic).
+
+    Returns mean speed [m/s], disturbance work per metre [J/m], input work per metre [J/m],
+    pitch and pitch-rate RMS [rad, rad/s], jerk RMS [m/s³] and speed CV [-], one per blend.
+    """
+    p = replace(p, recovery_shape="blend")
+
+    def one(w):
+        st = steady_state(replace(p, recovery_blend=w))
+        dt = jnp.diff(st.t)
+        mean = lambda x: jnp.sum(0.5 * (x[1:] + x[:-1]) * dt) / st.period  # noqa: E731
+        jerk = jnp.diff(st.a) / dt
+        v_mean = st.v_mean
+        return {
+            "v_mean": v_mean,
+            "disturbance_per_m": st.disturbance_per_distance,
+            "cost_per_m": st.cost_per_distance,
+            "theta_rms": jnp.sqrt(mean(st.theta**2)),
+            "omega_rms": jnp.sqrt(mean(st.omega**2)),
+            "jerk_rms": jnp.sqrt(jnp.sum(jerk**2 * dt) / st.period),
+            "cv_v": jnp.sqrt(mean((st.v - v_mean) ** 2)) / v_mean,
+        }
+
+    out = jax.vmap(one)(jnp.asarray(blends, dtype=float))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _steady_slice(n: int, frac: float = 0.35) -> slice:
+    return slice(int(frac * n), n)
+
+
+def _save(fig, path: Path) -> None:
+    """Write atomically: a figure is either complete or absent."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.tight_layout()
+        fig.savefig(tmp, dpi=120)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
+    """Regenerate figures 1–8 as PNGs in ``out_dir``; returns their paths.
+
+    Transients use the listing's settings (baseline 20 s at dt = 2 ms, multibody 18 s at
+    dt = 4 ms, the first 35 % discarded in the steady-segment plots); the sweeps use the
+    periodic steady state instead of the listing's short transients, so they show the limit
+    cycle rather than a partly settled start.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    pb = figure_params(preset_name, "baseline")
+    pm = figure_params(preset_name, "multibody")
+    name = f"{preset_name} preset"
+
+    base = simulate(pb, 20.0, 2e-3, model="baseline")
+    t, v = np.asarray(base.t), np.asarray(base.v)
+    sl = _steady_slice(t.size)
+
+    # 1: steady segment speed profile
+    fig, ax = plt.subplots()
+    ax.plot(t[sl], v[sl])
+    ax.set(xlabel="time (s)", ylabel="surge speed v (m/s)", title=f"Baseline surge speed ({name})")
+    paths.append(out / FIGURES[1][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 2: cumulative energies on the steady segment
+    fig, ax = plt.subplots()
+    ax.plot(t[sl], np.asarray(base.E_in)[sl], label=r"$E_{in}$")
+    ax.plot(t[sl], np.asarray(base.E_drag)[sl], label=r"$E_{drag}$")
+    ax.plot(t[sl], np.asarray(base.E_k)[sl], label=r"$E_k$")
+    ax.set(xlabel="time (s)", ylabel="energy (J)", title="Energy accounting (baseline)")
+    ax.legend()
+    paths.append(out / FIGURES[2][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 3: k_d × stroke rate sweep of the steady state: mean speed and dissipation per metre
+    kd = pb.k_drag * np.linspace(25.0, 70.0, 24) / 40.0
+    spm = np.linspace(22.0, 40.0, 24)
+    KD, SPM = np.meshgrid(kd, spm, indexing="ij")
+
+    def sweep(k, r):
+        st = steady_state(replace(pb, k_drag=k, stroke_rate_spm=r), model="baseline")
+        return st.v_mean, st.E_drag[-1] / st.distance
+
+    vm, diss = jax.vmap(sweep)(jnp.asarray(KD.ravel()), jnp.asarray(SPM.ravel()))
+    vm, diss = np.asarray(vm).reshape(KD.shape), np.asarray(diss).reshape(KD.shape)
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    ext = [spm[0], spm[-1], kd[0], kd[-1]]
+    for a_, z, lab in ((axs[0], vm, "mean speed (m/s)"), (axs[1], diss, "dissipation (J/m)")):
+        im = a_.imshow(z, aspect="auto", origin="lower", extent=ext)
+        a_.set(xlabel="stroke rate (spm)", ylabel=r"$k_d$ (N s$^2$ m$^{-2}$)")
+        fig.colorbar(im, ax=a_, label=lab)
+    axs[0].set_title("Mean speed (baseline, steady state)")
+    axs[1].set_title("Drag dissipation per metre")
+    paths.append(out / FIGURES[3][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 4: the whole 20 s from rest
+    fig, ax = plt.subplots()
+    ax.plot(t, v)
+    st_base = steady_state(pb, model="baseline")
+    ax.axhline(float(st_base.v_mean), ls="--", c="k", lw=0.8, label="steady-state mean")
+    ax.set(xlabel="time (s)", ylabel="surge speed v (m/s)", title="Baseline surge from rest")
+    ax.legend()
+    paths.append(out / FIGURES[4][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 5: E_in, E_drag, ΔE_k and the closure residual
+    fig, axs = plt.subplots(2, 1, sharex=True, figsize=(6.4, 6))
+    dEk = np.asarray(base.E_k - base.E_k[0])
+    axs[0].plot(t, np.asarray(base.E_in), label=r"$E_{in}$")
+    axs[0].plot(t, np.asarray(base.E_drag), label=r"$E_{drag}$")
+    axs[0].plot(t, dEk, label=r"$\Delta E_k$")
+    axs[0].set(ylabel="energy (J)", title="Energy accounting, RK4 quadrature")
+    axs[0].legend()
+    resid = (np.asarray(base.E_in - base.E_drag) - dEk) / np.maximum(np.asarray(base.E_in), 1.0)
+    axs[1].plot(t, resid)
+    axs[1].set(xlabel="time (s)", ylabel=r"$(E_{in}-E_{drag}-\Delta E_k)/E_{in}$")
+    paths.append(out / FIGURES[5][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 6: sensitivity to k_d, mass and rate (rate at fixed impulse per stroke)
+    impulse = float(pb.F_peak * pb.drive_fraction * pb.period * shape_mean(pb))
+    fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
+    kds = jnp.linspace(0.6, 1.8, 25) * pb.k_drag
+    v_kd = jax.vmap(lambda k: steady_state(replace(pb, k_drag=k), model="baseline").v_mean)(kds)
+    axs[0].plot(np.asarray(kds), np.asarray(v_kd))
+    axs[0].set(xlabel=r"$k_d$ (N s$^2$ m$^{-2}$)", ylabel="mean speed (m/s)", title="Drag")
+    scales = np.array([0.8, 1.0, 1.2])
+    for sc in scales:
+        pm_ = replace(pb, m_hull=pb.m_hull * sc, m_crew=pb.m_crew * sc)
+        tr = simulate(pm_, 20.0, 2e-3, model="baseline")
+        axs[1].plot(np.asarray(tr.t), np.asarray(tr.v), label=f"M = {float(pm_.m_total):.0f} kg")
+    axs[1].set(xlabel="time (s)", ylabel="v (m/s)", title="Mass: transient, not steady speed")
+    axs[1].legend()
+    rates = jnp.linspace(20.0, 40.0, 21)
+    pi = replace(pb, thrust_norm="impulse", impulse=impulse)
+
+    def by_rate(r):
+        st = steady_state(replace(pi, stroke_rate_spm=r), model="baseline")
+        return st.v_mean, jnp.max(st.v) - jnp.min(st.v)
+
+    vr, amp = jax.vmap(by_rate)(rates)
+    axs[2].plot(np.asarray(rates), np.asarray(vr), label="mean speed")
+    axs[2].set(xlabel="stroke rate (spm)", ylabel="mean speed (m/s)", title="Rate (fixed impulse)")
+    ax2 = axs[2].twinx()
+    ax2.plot(np.asarray(rates), np.asarray(amp), c="C1", label="speed range")
+    ax2.set_ylabel("speed range max − min (m/s)", color="C1")
+    paths.append(out / FIGURES[6][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 7: multibody transient, speed / pitch / pitch rate
+    mb = simulate(pm, 18.0, 4e-3, model="multibody")
+    tm = np.asarray(mb.t)
+    sl = _steady_slice(tm.size)
+    fig, axs = plt.subplots(2, 1, sharex=True, figsize=(6.4, 6))
+    axs[0].plot(tm[sl], np.asarray(mb.v)[sl])
+    axs[0].set(ylabel="v (m/s)", title=f"Pitch-coupled multibody simulation ({name})")
+    axs[1].plot(tm[sl], np.degrees(np.asarray(mb.theta)[sl]), label=r"pitch $\theta$ (deg)")
+    axs[1].plot(tm[sl], np.degrees(np.asarray(mb.omega)[sl]), label=r"pitch rate (deg/s)")
+    axs[1].set(xlabel="time (s)")
+    axs[1].legend()
+    paths.append(out / FIGURES[7][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+
+    # 8: recovery smoothness sweep, relative to the cosine recovery
+    blends = np.linspace(0.0, 1.0, 11)
+    sw = smoothness_sweep(pm, blends)
+    fig, ax = plt.subplots()
+    for key, lab in (
+        ("v_mean", "mean speed"),
+        ("disturbance_per_m", "disturbance work per m"),
+        ("omega_rms", "pitch-rate RMS"),
+        ("theta_rms", r"$\theta$ RMS"),
+        ("jerk_rms", "jerk RMS"),
+        ("cv_v", "CV(v)"),
+    ):
+        ax.plot(blends, sw[key] / sw[key][0], label=lab)
+    ax.set(
+        xlabel="recovery blend (0 = cosine, 1 = quintic)",
+        ylabel="relative to cosine recovery",
+        title="Recovery smoothness sweep (steady state)",
+    )
+    ax.legend(fontsize=8)
+    paths.append(out / FIGURES[8][0])
+    _save(fig, paths[-1])
+    plt.close(fig)
+    return paths

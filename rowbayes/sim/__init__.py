@@ -1,0 +1,23 @@
+"""Boat physics: parameters and presets, forcing, transient and periodic steady-state simulation,
+energy and disturbance work, synthetic hull IMU."""
+
+from ._dynamics import Trajectory as Trajectory
+from ._dynamics import drag_augmentation as drag_augmentation
+from ._dynamics import simulate as simulate
+from ._forcing import forcing_at_time as forcing_at_time
+from ._forcing import shape_mean as shape_mean
+from ._forcing import thrust_scale as thrust_scale
+from ._forcing import thrust_shape as thrust_shape
+from ._imu import IMU_COLUMNS as IMU_COLUMNS
+from ._imu import SEED_MOCK_REAL as SEED_MOCK_REAL
+from ._imu import Corruption as Corruption
+from ._imu import corrupt_imu as corrupt_imu
+from ._imu import synthetic_imu as synthetic_imu
+from ._params import PARAM_RANGES as PARAM_RANGES
+from ._params import Params as Params
+from ._params import replace as replace
+from ._presets import PRESET_SOURCES as PRESET_SOURCES
+from ._presets import PRESETS as PRESETS
+from ._presets import preset as preset
+from ._steady import Stroke as Stroke
+from ._steady import steady_state as steady_state

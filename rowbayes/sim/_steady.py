@@ -1,0 +1,468 @@
+"""Periodic steady state: one stroke whose end state equals its start.
+
+The forcing depends on time only and pitch does not depend on speed (DESIGN.md), so nothing here
+needs a sequential time loop:
+
+1. **Pitch** is linear with a time-only input. Each RK4 step is an affine map
+   y_{k+1} = R_k y_k + g_k; their composition over the stroke, y(T) = Φ y(0) + c, is an
+   associative scan, and the periodic start solves (I − Φ) y(0) = c: exact for the discrete
+   scheme, no iteration.
+2. **Surge**, with the pitch stage values fixed, is the scalar Riccati equation
+   v̇ = c(t) − d(t) v² (for v > 0), c = (F − m_crew s̈)/M, d = k_d (1 + αθ² + βθ̇²)/M. With
+   v = p/q it becomes the *linear* system p' = c q, q' = d p, whose RK4 step matrices compose
+   by another associative scan into a 2×2 monodromy matrix. The periodic orbit is its dominant
+   eigenvector (the attracting one; the other eigenvalue is ≈ 1/λ), in closed form, so
+   gradients are exact and cheap.
+3. ``method="shooting"`` solves the same orbit by Newton's method on v(T) − v(0) with the
+   nonlinear RK4 in a scan and ``jax.lax.custom_root`` for implicit gradients. It is slower,
+   but it does not need v > 0, and it cross-checks the Riccati path in the tests.
+
+The grid puts ``n_drive`` equal steps on the drive and ``n_recovery`` on the recovery, so the
+catch and the finish, where thrust and slide acceleration may jump, are always grid nodes and
+RK4 keeps its fourth order whatever the drive fraction.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._dynamics import Model, check_model, drag_augmentation
+from ._forcing import drive_forcing, recovery_forcing
+from ._params import Params
+
+__all__ = ["Stroke", "steady_state"]
+
+_NEWTON_TOL = 1e-13  # on |v(T) − v(0)| relative to v(0)
+_NEWTON_MAXITER = 40
+
+
+class Stroke(eqx.Module):
+    """One periodic steady-state stroke.
+
+    Node arrays have shape (n_drive + n_recovery + 1,): ``n_drive`` drive nodes from the catch,
+    ``n_recovery`` recovery nodes from the finish, and the next catch (equal to the first node).
+
+    Attributes
+    ----------
+    t [s], phase (t / T) [-], x [m], v [m/s], a [m/s²], theta [rad], omega [rad/s],
+    omega_dot [rad/s²], s [m], s_dot [m/s], s_ddot [m/s²], F_thrust [N], F_drag [N] : nodes.
+    E_in, E_drag, E_internal, W_dist [J] : integrals from the catch (eqs. 6, 7, 18), at nodes;
+    the last node holds the per-stroke total.
+    period [s], drive_fraction [-], n_drive : stroke timing.
+    residual : max |y(T) − y(0)| over (v, θ, θ̇) of the solved orbit.
+    valid : the solver's assumptions held (Riccati: v > 0 everywhere; shooting: converged).
+    """
+
+    t: jax.Array
+    phase: jax.Array
+    x: jax.Array
+    v: jax.Array
+    a: jax.Array
+    theta: jax.Array
+    omega: jax.Array
+    omega_dot: jax.Array
+    s: jax.Array
+    s_dot: jax.Array
+    s_ddot: jax.Array
+    F_thrust: jax.Array
+    F_drag: jax.Array
+    E_in: jax.Array
+    E_drag: jax.Array
+    E_internal: jax.Array
+    W_dist: jax.Array
+    period: jax.Array
+    drive_fraction: jax.Array
+    residual: jax.Array
+    valid: jax.Array
+    m_total: jax.Array
+    n_drive: int = eqx.field(static=True)
+
+    @property
+    def distance(self):
+        """Distance covered in one stroke [m]."""
+        return self.x[-1]
+
+    @property
+    def v_mean(self):
+        """Mean speed, distance / T [m/s]."""
+        return self.x[-1] / self.period
+
+    @property
+    def E_k(self):
+        """Surge kinetic energy M v² / 2 at the nodes [J]."""
+        return 0.5 * self.m_total * self.v**2
+
+    @property
+    def cost_per_distance(self):
+        """Input work per metre, E_in / distance [J/m]."""
+        return self.E_in[-1] / self.distance
+
+    @property
+    def disturbance_per_distance(self):
+        """Disturbance work per metre, W_dist / distance [J/m]."""
+        return self.W_dist[-1] / self.distance
+
+    @property
+    def disturbance_fraction(self):
+        """Disturbance work per stroke as a fraction of input work, W_dist / E_in [-]."""
+        return self.W_dist[-1] / self.E_in[-1]
+
+    @property
+    def power(self):
+        """Mean propulsive power, E_in / T [W]."""
+        return self.E_in[-1] / self.period
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Node series as NumPy arrays, in the same column order as :class:`Trajectory`."""
+        names = (
+            "t",
+            "phase",
+            "x",
+            "v",
+            "a",
+            "theta",
+            "omega",
+            "omega_dot",
+            "s",
+            "s_dot",
+            "s_ddot",
+            "F_thrust",
+            "F_drag",
+            "E_in",
+            "E_drag",
+            "E_internal",
+            "E_k",
+            "W_dist",
+        )
+        return {n: np.asarray(getattr(self, n)) for n in names}
+
+
+def _grid(p: Params, n_drive: int, n_recovery: int):
+    """Step sizes [s] and forcing (F, s, s_dot, s_ddot) at the RK4 stage times, per step."""
+    T, d = p.period, p.drive_fraction
+    kd = jnp.arange(n_drive)
+    kr = jnp.arange(n_recovery)
+
+    def stages(fn, k, n):
+        u0, um, u1 = k / n, (k + 0.5) / n, (k + 1.0) / n
+        return [jnp.stack(fn(u, p), axis=-1) for u in (u0, um, u1)]  # each (n, 4)
+
+    sd = stages(drive_forcing, kd, n_drive)
+    sr = stages(recovery_forcing, kr, n_recovery)
+    f = [jnp.concatenate([a, b]) for a, b in zip(sd, sr, strict=True)]  # 3 × (N, 4)
+    h = jnp.concatenate(
+        [jnp.full(n_drive, d * T / n_drive), jnp.full(n_recovery, (1.0 - d) * T / n_recovery)]
+    )
+    return h, f
+
+
+def _pitch_matrix(p: Params):
+    return jnp.array([[0.0, 1.0], [-p.k_theta / p.Iyy, -p.c_theta / p.Iyy]])
+
+
+def _compose_affine(first, second):
+    """(R, g) of y → R₂(R₁ y + g₁) + g₂ (associative; leading axes are steps)."""
+    R1, g1 = first
+    R2, g2 = second
+    return R2 @ R1, (R2 @ g1[..., None])[..., 0] + g2
+
+
+def _compose_linear(first, second):
+    return second @ first
+
+
+def _prefix(fn, elems, identity):
+    """Inclusive prefix composition with the identity prepended: N steps -> N + 1 nodes."""
+    scanned = jax.lax.associative_scan(fn, elems)
+    return jax.tree.map(lambda i, x: jnp.concatenate([i[None], x]), identity, scanned)
+
+
+def _periodic_pitch(h, f, p: Params):
+    """Periodic (θ, θ̇) of the discrete RK4 map: node states (N + 1, 2), stage states (N, 4, 2)."""
+    A = _pitch_matrix(p)
+    eye = jnp.eye(2)
+    hA = h[:, None, None] * A  # (N, 2, 2)
+
+    def b(fk):  # forcing vector [0, torque / I] from (F, s, s_dot, s_ddot) rows
+        torque = p.k_trim * (fk[..., 1] - 0.5 * p.s_max) / p.Iyy
+        return jnp.stack([jnp.zeros_like(torque), torque], axis=-1)
+
+    b0, bm, b1 = (b(fk) for fk in f)
+
+    def mv(M, x):
+        return (M @ x[..., None])[..., 0]
+
+    # One RK4 step y -> R y + g; R = Σ (hA)^j / j!, g is the step taken from y = 0.
+    hA2 = hA @ hA
+    R = eye + hA + hA2 / 2.0 + hA2 @ hA / 6.0 + hA2 @ hA2 / 24.0
+    hc = h[:, None]
+    k1 = b0
+    k2 = mv(A, 0.5 * hc * k1) + bm
+    k3 = mv(A, 0.5 * hc * k2) + bm
+    k4 = mv(A, hc * k3) + b1
+    g = hc / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    Rs, gs = _prefix(_compose_affine, (R, g), (eye, jnp.zeros(2)))
+    y0 = jnp.linalg.solve(eye - Rs[-1], gs[-1])
+    nodes = mv(Rs, y0) + gs  # (N + 1, 2)
+
+    # Stage states of each step, as the coupled RK4 sees them.
+    y = nodes[:-1]
+    s1 = mv(A, y) + b0
+    y2 = y + 0.5 * hc * s1
+    y3 = y + 0.5 * hc * (mv(A, y2) + bm)
+    y4 = y + hc * (mv(A, y3) + bm)
+    return nodes, jnp.stack([y, y2, y3, y4], axis=1)
+
+
+def _surge_coefficients(h, f, stage_states, p: Params, model: Model):
+    """v̇ = c − d v|v| at each RK4 stage: c = (F − m_crew s̈)/M, d = k_d aug/M, shape (N, 4)."""
+    F = jnp.stack([f[0][:, 0], f[1][:, 0], f[1][:, 0], f[2][:, 0]], axis=1)
+    sdd = jnp.stack([f[0][:, 3], f[1][:, 3], f[1][:, 3], f[2][:, 3]], axis=1)
+    if model == "baseline":
+        aug = jnp.ones_like(F)
+        slide = jnp.zeros_like(F)
+    else:
+        aug = drag_augmentation(stage_states[..., 0], stage_states[..., 1], p)
+        slide = p.m_crew * sdd
+    M = p.m_total
+    return (F - slide) / M, p.k_drag * aug / M, F, slide, aug
+
+
+def _surge_end(v0, h, c, d):
+    """v(T) from v(0) by RK4 with stage coefficients (the shooting map)."""
+
+    def step(v, inp):
+        hk, ck, dk = inp
+        k1 = ck[0] - dk[0] * v * jnp.abs(v)
+        v2 = v + 0.5 * hk * k1
+        k2 = ck[1] - dk[1] * v2 * jnp.abs(v2)
+        v3 = v + 0.5 * hk * k2
+        k3 = ck[2] - dk[2] * v3 * jnp.abs(v3)
+        v4 = v + hk * k3
+        k4 = ck[3] - dk[3] * v4 * jnp.abs(v4)
+        return v + (hk / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), None
+
+    vT, _ = jax.lax.scan(step, v0, (h, c, d))
+    return vT
+
+
+def _newton(f, x0):
+    """Scalar Newton iteration to |f(x)| < tol·|x| (derivative by forward-mode AD)."""
+
+    def cond(state):
+        x, r, i = state
+        return (jnp.abs(r) > _NEWTON_TOL * jnp.maximum(jnp.abs(x), 1.0)) & (i < _NEWTON_MAXITER)
+
+    def body(state):
+        x, _, i = state
+        r, dr = jax.jvp(f, (x,), (jnp.ones_like(x),))
+        return x - r / dr, r, i + 1
+
+    x, _, _ = jax.lax.while_loop(cond, body, (x0, jnp.full_like(x0, jnp.inf), 0))
+    return x
+
+
+def _surge_full(v0, h, c, d, F, slide, aug, p: Params):
+    """Final pass from the periodic v(0): (v, x, E_in, E_drag, E_internal, W_dist) at nodes."""
+    k = p.k_drag
+
+    def rates(v, j, ck, dk, Fk, sk, ak):
+        v_dot = ck[j] - dk[j] * v * jnp.abs(v)
+        drag_power = k * ak[j] * v * v * jnp.abs(v)
+        return jnp.stack(
+            [
+                v_dot,
+                v,
+                Fk[j] * v,
+                drag_power,
+                -sk[j] * v,
+                drag_power * (ak[j] - 1.0) / ak[j],
+            ]
+        )
+
+    def step(y, inp):
+        hk, ck, dk, Fk, sk, ak = inp
+        k1 = rates(y[0], 0, ck, dk, Fk, sk, ak)
+        k2 = rates(y[0] + 0.5 * hk * k1[0], 1, ck, dk, Fk, sk, ak)
+        k3 = rates(y[0] + 0.5 * hk * k2[0], 2, ck, dk, Fk, sk, ak)
+        k4 = rates(y[0] + hk * k3[0], 3, ck, dk, Fk, sk, ak)
+        y_next = y + (hk / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return y_next, y_next
+
+    y0 = jnp.zeros(6).at[0].set(v0)
+    _, ys = jax.lax.scan(step, y0, (h, c, d, F, slide, aug))
+    return jnp.concatenate([y0[None], ys])
+
+
+def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
+    """Periodic surge orbit from the linearised Riccati system (see module docstring).
+
+    Returns node states (N + 1, 6) = (v, x, E_in, E_drag, E_internal, W_dist) and whether the
+    orbit stayed in v > 0, where v|v| = v² and the linearisation holds.
+    """
+    n = h.shape[0]
+    zero = jnp.zeros_like(c)
+    A = jnp.stack([jnp.stack([zero, c], -1), jnp.stack([d, zero], -1)], -2)  # (N, 4, 2, 2)
+    eye = jnp.eye(2)
+    hh = h[:, None, None]
+    K1 = A[:, 0]
+    K2 = A[:, 1] @ (eye + 0.5 * hh * K1)
+    K3 = A[:, 2] @ (eye + 0.5 * hh * K2)
+    K4 = A[:, 3] @ (eye + hh * K3)
+    M = eye + hh / 6.0 * (K1 + 2.0 * K2 + 2.0 * K3 + K4)
+    P = _prefix(_compose_linear, M, eye)  # (N + 1, 2, 2)
+
+    # Dominant eigenvector (v0, 1) of the monodromy Φ, written to avoid cancellation:
+    # v0 = (h + r)/Φ₁₀ = Φ₀₁/(r − h) with h = (Φ₀₀ − Φ₁₁)/2, r = √(h² + Φ₀₁Φ₁₀).
+    phi = P[-1]
+    half = 0.5 * (phi[0, 0] - phi[1, 1])
+    r = jnp.sqrt(half**2 + phi[0, 1] * phi[1, 0])
+    v0 = jnp.where(
+        half >= 0.0,
+        (half + r) / phi[1, 0],
+        phi[0, 1] / jnp.where(half >= 0.0, 1.0, r - half),
+    )
+
+    pq = P @ jnp.stack([v0, jnp.ones_like(v0)])  # (N + 1, 2)
+    y = pq[:-1]
+
+    def mv(Mx, x):
+        return (Mx @ x[..., None])[..., 0]
+
+    y2 = mv(eye + 0.5 * hh * K1, y)
+    y3 = mv(eye + 0.5 * hh * K2, y)
+    y4 = mv(eye + hh * K3, y)
+    stages = jnp.stack([y, y2, y3, y4], axis=1)  # (N, 4, 2)
+    vs = stages[..., 0] / stages[..., 1]
+    v_nodes = pq[:, 0] / pq[:, 1]
+
+    k = p.k_drag
+    drag_power = k * aug * vs**2 * jnp.abs(vs)
+    integrands = jnp.stack(
+        [vs, F * vs, drag_power, -slide * vs, drag_power * (aug - 1.0) / aug], axis=-1
+    )  # (N, 4, 5)
+    w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+    steps = h[:, None] * jnp.einsum("s,nsj->nj", w, integrands)
+    totals = jnp.concatenate([jnp.zeros((1, 5)), jnp.cumsum(steps, axis=0)])
+    valid = (jnp.min(stages[..., 1]) > 0) & (jnp.min(vs) > 0) & (n > 0)
+    return jnp.concatenate([v_nodes[:, None], totals], axis=1), valid
+
+
+def _shooting_orbit(h, c, d, F, slide, aug, p: Params):
+    """Periodic surge orbit by Newton shooting on the nonlinear RK4 (implicit gradients)."""
+    v_guess = jnp.sqrt(jnp.maximum(jnp.sum(h * c[:, 0]), 1e-12) / jnp.sum(h * d[:, 0]))
+    v0 = jax.lax.custom_root(
+        lambda v: _surge_end(v, h, c, d) - v,
+        v_guess,
+        _newton,
+        lambda g, y: y / g(jnp.ones_like(y)),
+    )
+    ys = _surge_full(v0, h, c, d, F, slide, aug, p)
+    return ys, jnp.abs(ys[-1, 0] - ys[0, 0]) <= 1e-9 * jnp.maximum(jnp.abs(ys[0, 0]), 1.0)
+
+
+_METHODS = {"riccati": _riccati_orbit, "shooting": _shooting_orbit}
+
+
+def steady_state(
+    p: Params,
+    *,
+    n_drive: int = 32,
+    n_recovery: int = 32,
+    model: Model = "multibody",
+    method: str = "riccati",
+) -> Stroke:
+    """The periodic steady-state stroke of ``p``.
+
+    Written for one boat; batch with ``jax.vmap`` (over a Params whose leaves carry a leading
+    axis, or over a function that builds Params from arrays). Differentiable: the Riccati
+    method's orbit is in closed form; the shooting method's gradients use the implicit function
+    theorem.
+
+    Parameters
+    ----------
+    p : Params
+    n_drive, n_recovery : int
+        RK4 steps on the drive and on the recovery.
+    model : ``"baseline"`` or ``"multibody"``
+    method : ``"riccati"`` (default; needs v > 0 throughout, reported in ``Stroke.valid``) or
+        ``"shooting"`` (Newton on the nonlinear RK4 map).
+
+    Returns
+    -------
+    Stroke
+    """
+    check_model(model)
+    if method not in _METHODS:
+        raise ValueError(f"method={method!r} must be one of {', '.join(_METHODS)}")
+    if n_drive < 4 or n_recovery < 4:
+        raise ValueError(f"n_drive={n_drive} and n_recovery={n_recovery} must be at least 4")
+    return _steady_state(p, n_drive, n_recovery, model, method)
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method: str) -> Stroke:
+    T, d = p.period, p.drive_fraction
+    h, f = _grid(p, n_drive, n_recovery)
+    N = n_drive + n_recovery
+    if model == "baseline":
+        pitch_nodes = jnp.zeros((N + 1, 2))
+        stage_states = jnp.zeros((N, 4, 2))
+    else:
+        pitch_nodes, stage_states = _periodic_pitch(h, f, p)
+    c, dcoef, F, slide, aug = _surge_coefficients(h, f, stage_states, p, model)
+    ys, valid = _METHODS[method](h, c, dcoef, F, slide, aug, p)
+    v_nodes = ys[:, 0]
+
+    # Node values (the first stage of each step is its start node); close the orbit with node 0.
+    def close(x):
+        return jnp.concatenate([x, x[:1]])
+
+    f0 = f[0]
+    theta = pitch_nodes[:, 0]
+    omega = pitch_nodes[:, 1]
+    s, s_dot, s_ddot, F_n = close(f0[:, 1]), close(f0[:, 2]), close(f0[:, 3]), close(f0[:, 0])
+    aug_n = close(aug[:, 0])
+    v = v_nodes
+    drag = p.k_drag * aug_n * v * jnp.abs(v)
+    if model == "baseline":
+        a = (F_n - drag) / p.m_total
+        omega_dot = jnp.zeros_like(v)
+    else:
+        a = (F_n - drag - p.m_crew * s_ddot) / p.m_total
+        omega_dot = (p.k_trim * (s - 0.5 * p.s_max) - p.k_theta * theta - p.c_theta * omega) / p.Iyy
+    t = jnp.cumsum(jnp.concatenate([jnp.zeros(1), h]))
+    residual = jnp.maximum(
+        jnp.abs(v_nodes[-1] - v_nodes[0]), jnp.max(jnp.abs(pitch_nodes[-1] - pitch_nodes[0]))
+    )
+    return Stroke(
+        t=t,
+        phase=t / T,
+        v=v,
+        a=a,
+        theta=theta,
+        omega=omega,
+        omega_dot=omega_dot,
+        s=s,
+        s_dot=s_dot,
+        s_ddot=s_ddot,
+        F_thrust=F_n,
+        F_drag=drag,
+        x=ys[:, 1],
+        E_in=ys[:, 2],
+        E_drag=ys[:, 3],
+        E_internal=ys[:, 4],
+        W_dist=ys[:, 5],
+        period=jnp.asarray(T),
+        drive_fraction=jnp.asarray(d),
+        residual=residual,
+        valid=valid,
+        m_total=jnp.asarray(p.m_total),
+        n_drive=n_drive,
+    )

@@ -1,0 +1,6 @@
+"""Stroke segmentation and the StrokeSet container."""
+
+from ._strokeset import CHANNELS as CHANNELS
+from ._strokeset import QUALITY_FLAGS as QUALITY_FLAGS
+from ._strokeset import StrokeSet as StrokeSet
+from ._strokeset import phase_grid as phase_grid
