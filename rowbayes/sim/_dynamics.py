@@ -176,6 +176,7 @@ def simulate(
     v0: float = 0.0,
     theta0: float = 0.0,
     omega0: float = 0.0,
+    stages: Literal["inside", "listing"] = "inside",
 ) -> Trajectory:
     """Transient simulation from an initial state (the seed's ``simulate_*`` functions).
 
@@ -188,28 +189,40 @@ def simulate(
         RK4 step [s]; at most T/20.
     model : ``"baseline"`` (Part I) or ``"multibody"`` (Part II)
     v0, theta0, omega0 : initial surge speed [m/s], pitch [rad], pitch rate [rad/s].
+    stages : ``"inside"`` or ``"listing"``
+        Where the RK4 stages read the forcing. ``"listing"``: exactly at ``t_i``, ``t_i + dt/2``
+        and ``t_i + dt``, as the seed does; a catch or finish that falls on a grid node is then
+        read from the wrong side by one stage, and the slide acceleration's jump there makes the
+        scheme first order. ``"inside"`` (default): the first and last stage read the forcing
+        ``1e-9 dt`` inside the step, so each step sees only its own side and RK4 keeps its
+        fourth order when the stroke's events fall on grid nodes.
 
     Returns
     -------
     Trajectory
-        On the listing's grid ``t = linspace(0, duration, floor(duration/dt) + 1)``; the forcing
-        is evaluated at ``t_i``, ``t_i + dt/2`` and ``t_i + dt`` exactly as the listing does.
+        On the listing's grid ``t = linspace(0, duration, floor(duration/dt) + 1)``.
     """
     check_model(model)
+    if stages not in ("inside", "listing"):
+        raise ValueError(f"stages={stages!r} must be 'inside' or 'listing'")
     _check_step(p, duration, dt)
     n = int(np.floor(duration / dt)) + 1
     t = np.linspace(0.0, duration, n)
     y0 = jnp.zeros(N_STATE).at[V].set(v0).at[THETA].set(theta0).at[OMEGA].set(omega0)
-    return _simulate(p, jnp.asarray(t), dt, y0, model)
+    eps = _INSIDE if stages == "inside" else 0.0
+    return _simulate(p, jnp.asarray(t), dt, eps, y0, model)
+
+
+_INSIDE = 1e-9  # fraction of a step by which the first/last RK4 stages read inside the step
 
 
 @partial(jax.jit, static_argnames=("model",))
-def _simulate(p: Params, t, dt, y0, model: Model) -> Trajectory:
+def _simulate(p: Params, t, dt, eps, y0, model: Model) -> Trajectory:
     ts = t[:-1]
     # Forcing depends on time only: evaluate it for every RK4 stage before the loop.
-    f0 = forcing_at_time(ts, p)
+    f0 = forcing_at_time(ts + eps * dt, p)
     fm = forcing_at_time(ts + 0.5 * dt, p)
-    f1 = forcing_at_time(ts + dt, p)
+    f1 = forcing_at_time(ts + (1.0 - eps) * dt, p)
 
     stages = tuple(jnp.stack(_fss(f), axis=1) for f in (f0, fm, f1))  # each (n-1, 3)
 

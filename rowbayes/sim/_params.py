@@ -69,9 +69,9 @@ def _check(name: str, value) -> None:
     ok &= (arr >= lo) if lo_inc else (arr > lo)
     ok &= (arr <= hi) if hi_inc else (arr < hi)
     if not np.all(ok):
-        bad = arr[~ok].ravel()[0] if arr.ndim else arr.item()
+        bad = float(arr[~ok].ravel()[0])
         raise ValueError(
-            f"parameter {name}={bad!r} is outside its range {_range_text(lo, hi, lo_inc, hi_inc)}"
+            f"parameter {name}={bad:g} is outside its range {_range_text(lo, hi, lo_inc, hi_inc)}"
         )
 
 

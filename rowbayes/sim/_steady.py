@@ -85,12 +85,12 @@ class Stroke(eqx.Module):
     @property
     def distance(self):
         """Distance covered in one stroke [m]."""
-        return self.x[-1]
+        return self.x[..., -1]
 
     @property
     def v_mean(self):
         """Mean speed, distance / T [m/s]."""
-        return self.x[-1] / self.period
+        return self.x[..., -1] / self.period
 
     @property
     def E_k(self):
@@ -100,22 +100,22 @@ class Stroke(eqx.Module):
     @property
     def cost_per_distance(self):
         """Input work per metre, E_in / distance [J/m]."""
-        return self.E_in[-1] / self.distance
+        return self.E_in[..., -1] / self.distance
 
     @property
     def disturbance_per_distance(self):
         """Disturbance work per metre, W_dist / distance [J/m]."""
-        return self.W_dist[-1] / self.distance
+        return self.W_dist[..., -1] / self.distance
 
     @property
     def disturbance_fraction(self):
         """Disturbance work per stroke as a fraction of input work, W_dist / E_in [-]."""
-        return self.W_dist[-1] / self.E_in[-1]
+        return self.W_dist[..., -1] / self.E_in[..., -1]
 
     @property
     def power(self):
         """Mean propulsive power, E_in / T [W]."""
-        return self.E_in[-1] / self.period
+        return self.E_in[..., -1] / self.period
 
     def columns(self) -> dict[str, np.ndarray]:
         """Node series as NumPy arrays, in the same column order as :class:`Trajectory`."""
@@ -186,7 +186,7 @@ def _periodic_pitch(h, f, p: Params):
     """Periodic (θ, θ̇) of the discrete RK4 map: node states (N + 1, 2), stage states (N, 4, 2)."""
     A = _pitch_matrix(p)
     eye = jnp.eye(2)
-    hA = h[:, None, None] * A  # (N, 2, 2)
+    hA = h[:, None, None] * A[None]  # (N, 2, 2)
 
     def b(fk):  # forcing vector [0, torque / I] from (F, s, s_dot, s_ddot) rows
         torque = p.k_trim * (fk[..., 1] - 0.5 * p.s_max) / p.Iyy
@@ -194,29 +194,28 @@ def _periodic_pitch(h, f, p: Params):
 
     b0, bm, b1 = (b(fk) for fk in f)
 
-    def mv(M, x):
-        return (M @ x[..., None])[..., 0]
+    def Ax(x):  # A applied to each row of x (N, 2)
+        return jnp.einsum("ij,nj->ni", A, x)
 
     # One RK4 step y -> R y + g; R = Σ (hA)^j / j!, g is the step taken from y = 0.
     hA2 = hA @ hA
-    R = eye + hA + hA2 / 2.0 + hA2 @ hA / 6.0 + hA2 @ hA2 / 24.0
+    R = eye[None] + hA + hA2 / 2.0 + hA2 @ hA / 6.0 + hA2 @ hA2 / 24.0
     hc = h[:, None]
     k1 = b0
-    k2 = mv(A, 0.5 * hc * k1) + bm
-    k3 = mv(A, 0.5 * hc * k2) + bm
-    k4 = mv(A, hc * k3) + b1
+    k2 = Ax(0.5 * hc * k1) + bm
+    k3 = Ax(0.5 * hc * k2) + bm
+    k4 = Ax(hc * k3) + b1
     g = hc / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     Rs, gs = _prefix(_compose_affine, (R, g), (eye, jnp.zeros(2)))
     y0 = jnp.linalg.solve(eye - Rs[-1], gs[-1])
-    nodes = mv(Rs, y0) + gs  # (N + 1, 2)
+    nodes = jnp.einsum("nij,j->ni", Rs, y0) + gs  # (N + 1, 2)
 
     # Stage states of each step, as the coupled RK4 sees them.
     y = nodes[:-1]
-    s1 = mv(A, y) + b0
-    y2 = y + 0.5 * hc * s1
-    y3 = y + 0.5 * hc * (mv(A, y2) + bm)
-    y4 = y + hc * (mv(A, y3) + bm)
+    y2 = y + 0.5 * hc * (Ax(y) + b0)
+    y3 = y + 0.5 * hc * (Ax(y2) + bm)
+    y4 = y + hc * (Ax(y3) + bm)
     return nodes, jnp.stack([y, y2, y3, y4], axis=1)
 
 
@@ -309,14 +308,14 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     n = h.shape[0]
     zero = jnp.zeros_like(c)
     A = jnp.stack([jnp.stack([zero, c], -1), jnp.stack([d, zero], -1)], -2)  # (N, 4, 2, 2)
-    eye = jnp.eye(2)
+    eye = jnp.eye(2)[None]
     hh = h[:, None, None]
     K1 = A[:, 0]
     K2 = A[:, 1] @ (eye + 0.5 * hh * K1)
     K3 = A[:, 2] @ (eye + 0.5 * hh * K2)
     K4 = A[:, 3] @ (eye + hh * K3)
     M = eye + hh / 6.0 * (K1 + 2.0 * K2 + 2.0 * K3 + K4)
-    P = _prefix(_compose_linear, M, eye)  # (N + 1, 2, 2)
+    P = _prefix(_compose_linear, M, eye[0])  # (N + 1, 2, 2)
 
     # Dominant eigenvector (v0, 1) of the monodromy Φ, written to avoid cancellation:
     # v0 = (h + r)/Φ₁₀ = Φ₀₁/(r − h) with h = (Φ₀₀ − Φ₁₁)/2, r = √(h² + Φ₀₁Φ₁₀).
@@ -329,11 +328,11 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
         phi[0, 1] / jnp.where(half >= 0.0, 1.0, r - half),
     )
 
-    pq = P @ jnp.stack([v0, jnp.ones_like(v0)])  # (N + 1, 2)
+    pq = jnp.einsum("nij,j->ni", P, jnp.stack([v0, jnp.ones_like(v0)]))  # (N + 1, 2)
     y = pq[:-1]
 
     def mv(Mx, x):
-        return (Mx @ x[..., None])[..., 0]
+        return jnp.einsum("nij,nj->ni", Mx, x)
 
     y2 = mv(eye + 0.5 * hh * K1, y)
     y3 = mv(eye + 0.5 * hh * K2, y)

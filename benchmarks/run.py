@@ -1,0 +1,325 @@
+"""Side-by-side benchmarks: rowbayes against the seed's numpy code and a peer simulator.
+
+Run as ``make bench`` (``.venv/bin/python benchmarks/run.py --out benchmarks/RESULTS.md``).
+Each measure prints one line ending in ``ratio=<rowbayes/other>``; for speed measures a
+ratio above 1 means rowbayes is faster. The same lines, with the machine they ran on, go to
+the ``--out`` Markdown file (written atomically). See ``benchmarks/README.md``.
+
+Adding a measure: write a function ``(cfg: Config) -> str`` that returns its result line,
+and append ``Measure(name, function)`` to :data:`MEASURES`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import functools
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+import seed_listing  # noqa: E402  (tests/seed_listing.py: the seed's numpy code)
+
+SEED_DT = 1e-3  # [s] the seed's default RK4 step
+SEED_T_END = 2.0  # [s] seed transient length timed (it is slow; one 2 s stroke is enough)
+ROWBAYES_T_END = 20.0  # [s] rowbayes transient length timed
+STEADY_REF_N = 1024  # steps per phase of the reference steady stroke (accuracy check)
+STEADY_TARGET = 50_000.0  # [strokes/s] at 1024 athletes
+SEED_TRANSIENT_STROKES = 10  # strokes from rest before the seed's stroke is steady
+
+
+@dataclass(frozen=True)
+class Config:
+    min_time: float = 1.0  # [s] keep repeating a timed call until this much has elapsed
+    min_repeats: int = 3
+
+
+@dataclass(frozen=True)
+class Timing:
+    best: float  # [s]
+    median: float  # [s]
+    repeats: int
+
+
+def time_call(fn: Callable[[], object], cfg: Config) -> Timing:
+    """Time ``fn()`` (already warmed up) until ``cfg.min_time`` has elapsed."""
+    times: list[float] = []
+    start = time.perf_counter()
+    while len(times) < cfg.min_repeats or time.perf_counter() - start < cfg.min_time:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return Timing(best=min(times), median=statistics.median(times), repeats=len(times))
+
+
+def first_call(fn: Callable[[], object]) -> float:
+    """Wall time of the first call (JIT compilation included) [s]."""
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _fmt(x: float) -> str:
+    """A rate or ratio with about three significant figures."""
+    if x >= 100:
+        return f"{x:,.0f}".replace(",", "")
+    if x >= 10:
+        return f"{x:.1f}"
+    return f"{x:.3g}"
+
+
+# ---- the seed's transient simulator (shared by the measures that compare with it) ----------
+
+
+@functools.cache
+def _seed_multibody_2s(cfg: Config) -> Timing:
+    """Wall time of seed_listing.simulate_multibody(MultibodyParams(), t_end=2, dt=1e-3)."""
+    p = seed_listing.MultibodyParams()
+
+    def run():
+        return seed_listing.simulate_multibody(p, t_end=SEED_T_END, dt=SEED_DT)
+
+    run()  # warm caches (imports, allocator) so that the first repeat is not an outlier
+    return time_call(run, cfg)
+
+
+# ---- measures --------------------------------------------------------------------------
+
+
+def measure_transient(cfg: Config) -> str:
+    """Transient multibody simulation: simulated seconds per wall second at dt = 1 ms."""
+    from rowbayes import sim as rs
+
+    p = rs.preset("seed")
+
+    def run():
+        return rs.simulate(p, ROWBAYES_T_END, SEED_DT, model="multibody").v.block_until_ready()
+
+    compile_s = first_call(run)
+    ours = time_call(run, cfg)
+    seed = _seed_multibody_2s(cfg)
+    ours_rate = ROWBAYES_T_END / ours.best
+    seed_rate = SEED_T_END / seed.best
+    return (
+        f"transient multibody dt=1ms: rowbayes {_fmt(ours_rate)} sim-s/s "
+        f"({ROWBAYES_T_END:g} s simulated, first call incl. JIT {compile_s:.2f} s), "
+        f"seed {_fmt(seed_rate)} sim-s/s ({SEED_T_END:g} s simulated), "
+        f"ratio={_fmt(ours_rate / seed_rate)}"
+    )
+
+
+@functools.cache
+def _steady_reference_error(n: int) -> float:
+    """|v_mean(n) / v_mean(STEADY_REF_N) - 1| for the seed preset."""
+    from rowbayes import sim as rs
+
+    p = rs.preset("seed")
+    ref = float(rs.steady_state(p, n_drive=STEADY_REF_N, n_recovery=STEADY_REF_N).v_mean)
+    got = float(rs.steady_state(p, n_drive=n, n_recovery=n).v_mean)
+    return abs(got / ref - 1.0)
+
+
+def _measure_steady(cfg: Config, n: int, athletes: int) -> str:
+    import jax.numpy as jnp
+
+    from rowbayes import sim as rs
+
+    p = rs.preset("seed")
+    rng = np.random.default_rng(0)
+    alpha = jnp.asarray(rng.uniform(1.0, 3.5, athletes))
+    blend = jnp.asarray(rng.uniform(0.0, 1.0, athletes))
+
+    def one(a, b):
+        q = rs.replace(p, alpha=a, recovery_blend=b, recovery_shape="blend")
+        return rs.steady_state(q, n_drive=n, n_recovery=n).v_mean
+
+    batched = jax.jit(jax.vmap(one))
+
+    def run():
+        return batched(alpha, blend).block_until_ready()
+
+    compile_s = first_call(run)
+    ours = time_call(run, cfg)
+    rel_err = _steady_reference_error(n)
+    seed = _seed_multibody_2s(cfg)  # one simulated 2 s stroke at dt = 1 ms
+    ours_rate = athletes / ours.best
+    seed_rate = 1.0 / seed.best
+    line = (
+        f"steady-state strokes N={n}/phase, {athletes} athlete{'s' * (athletes != 1)}: "
+        f"rowbayes {_fmt(ours_rate)} strokes/s (first call incl. JIT {compile_s:.2f} s; "
+        f"seed-preset v_mean rel. err {rel_err:.1e} vs N={STEADY_REF_N}: "
+        f"{'< 0.1%' if rel_err < 1e-3 else 'NOT < 0.1%'}), "
+        f"seed {_fmt(seed_rate)} strokes/s (per simulated 2 s stroke at dt=1ms; a steady "
+        f"stroke needs ~{SEED_TRANSIENT_STROKES} more from rest, not counted)"
+    )
+    if athletes >= 1024:
+        met = "met" if ours_rate >= STEADY_TARGET else "NOT met"
+        line += f"; target >= {STEADY_TARGET:.0f} strokes/s: {met}"
+    return line + f", ratio={_fmt(ours_rate / seed_rate)}"
+
+
+def measure_peer_eight(cfg: Config) -> str:
+    """Accuracy side by side: rowbayes '8+' preset vs rowingphysics at the same power."""
+    from rowbayes import sim as rs
+
+    try:
+        import peer_rowingphysics as peer
+    except ImportError as exc:  # the peer is an optional extra: pip install -e '.[bench]'
+        return f"8+ vs rowingphysics: skipped ({exc}; pip install -e '.[bench]'), ratio=nan"
+
+    p = rs.preset("8+")
+    rate = float(p.stroke_rate_spm)
+
+    def run():
+        return rs.steady_state(p).v.block_until_ready()
+
+    first_call(run)
+    ours_t = time_call(run, cfg)
+    st = rs.steady_state(p)
+    v = np.asarray(st.v)
+    v_mean = float(st.v_mean)
+    watts = float(st.power) / 8.0
+
+    res = peer.eight_at(rate, watts)
+    # The peer's cost of one simulated stroke: one energybalance call at the solved force.
+    cr, rg = peer.make_eight(rate)
+
+    def peer_stroke():
+        return peer.rp.energybalance(
+            res["force_handle_n"], cr, rg, res["v_mean"], peer.DT_S, 0, catchacceler=5.0
+        )
+
+    peer_stroke()
+    peer_t = time_call(peer_stroke, cfg)
+    return (
+        f"8+ at {rate:g} spm, {watts:.0f} W/rower (rowbayes propulsive F*v; peer's own power "
+        f"basis incl. blade slip): mean speed rowbayes {v_mean:.3f} m/s "
+        f"(range {v.min():.2f}-{v.max():.2f}), rowingphysics {res['v_mean']:.3f} m/s "
+        f"(range {res['v_min']:.2f}-{res['v_max']:.2f}, converged {res['converged']}); "
+        f"wall per stroke rowbayes {ours_t.best * 1e3:.2f} ms (one periodic steady stroke), "
+        f"rowingphysics {peer_t.best * 1e3:.2f} ms (one transient stroke; "
+        f"{res['wall_s']:.1f} s to solve power + steady state); "
+        f"ratio={v_mean / res['v_mean']:.3f} (mean speeds rowbayes/peer, accuracy not speed)"
+    )
+
+
+@dataclass(frozen=True)
+class Measure:
+    name: str
+    run: Callable[[Config], str]
+
+
+MEASURES: list[Measure] = [
+    Measure("transient", measure_transient),
+    *(
+        Measure(f"steady_n{n}_a{a}", functools.partial(_measure_steady, n=n, athletes=a))
+        for n in (16, 32)
+        for a in (1, 36, 1024)
+    ),
+    Measure("peer_8plus", measure_peer_eight),
+]
+
+
+def select(only: str | None) -> list[Measure]:
+    """Measures named ``only``, or whose name starts with ``only`` (e.g. ``steady``)."""
+    if only is None:
+        return list(MEASURES)
+    chosen = [m for m in MEASURES if m.name == only] or [
+        m for m in MEASURES if m.name.startswith(only)
+    ]
+    if not chosen:
+        names = ", ".join(m.name for m in MEASURES)
+        raise SystemExit(f"error: no measure named {only!r}; choose from: {names}")
+    return chosen
+
+
+# ---- output ----------------------------------------------------------------------------
+
+
+def machine_info() -> list[str]:
+    import scipy
+
+    dev = jax.devices()[0]
+    return [
+        f"date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M:%S UTC')}",
+        f"machine: {platform.platform()}, {platform.machine()}, "
+        f"{os.cpu_count()} CPUs, {platform.processor() or 'processor n/a'}",
+        f"python {platform.python_version()}, jax {jax.__version__} "
+        f"({dev.platform}: {dev.device_kind}), numpy {np.__version__}, scipy {scipy.__version__}",
+        f"jax_enable_x64: {jax.config.jax_enable_x64}",
+    ]
+
+
+def write_markdown(path: Path, info: list[str], lines: list[str], cfg: Config) -> None:
+    text = "\n".join(
+        [
+            "# rowbayes benchmarks",
+            "",
+            "Written by `benchmarks/run.py` (see `benchmarks/README.md`); do not edit by hand.",
+            "",
+            *(f"- {x}" for x in info),
+            f"- timing: best of repeats until >= {cfg.min_time:g} s elapsed "
+            f"(at least {cfg.min_repeats}), JIT compilation reported separately",
+            "",
+            "```",
+            *lines,
+            "```",
+            "",
+        ]
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def main(argv: list[str] | None = None) -> int:
+    jax.config.update("jax_enable_x64", True)  # before any JAX computation
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, help="Markdown file for the results (e.g. RESULTS.md)")
+    ap.add_argument("--only", help="run one measure (or those whose name starts with this)")
+    ap.add_argument("--quick", action="store_true", help="short repeats (smoke test)")
+    ap.add_argument("--list", action="store_true", help="list the measures and exit")
+    args = ap.parse_args(argv)
+
+    if args.list:
+        for m in MEASURES:
+            print(m.name)
+        return 0
+    cfg = Config(min_time=0.05, min_repeats=1) if args.quick else Config()
+    chosen = select(args.only)
+    info = machine_info()
+    for x in info:
+        print(f"# {x}")
+    lines = []
+    for m in chosen:
+        line = m.run(cfg)
+        print(line, flush=True)
+        lines.append(line)
+    if args.out is not None:
+        write_markdown(args.out, info, lines, cfg)
+        print(f"# wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

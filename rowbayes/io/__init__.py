@@ -1,0 +1,35 @@
+"""File readers: raw IMU recordings, Quiske and NK SpeedCoach per-stroke exports, FIT files.
+
+Every reader validates its input and raises :class:`rowbayes._errors.InputError` (one line:
+file, row/column, problem, fix) for anything it cannot use; nothing wrong is returned silently,
+and what was cleaned is counted on the result. The readers never write files and never unpickle
+or evaluate file content.
+"""
+
+from ._dispatch import FORMATS as FORMATS
+from ._dispatch import read as read
+from ._dispatch import sniff_format as sniff_format
+from ._fit import read_fit_strokes as read_fit_strokes
+from ._imu import CLEANING_KEYS as CLEANING_KEYS
+from ._imu import IMU_COLUMNS as IMU_COLUMNS
+from ._imu import Recording as Recording
+from ._imu import read_imu as read_imu
+from ._quiske import QuiskeStrokes as QuiskeStrokes
+from ._quiske import read_quiske as read_quiske
+from ._speedcoach import SPEEDCOACH_COLUMNS as SPEEDCOACH_COLUMNS
+from ._speedcoach import read_speedcoach as read_speedcoach
+
+__all__ = [
+    "FORMATS",
+    "CLEANING_KEYS",
+    "IMU_COLUMNS",
+    "SPEEDCOACH_COLUMNS",
+    "QuiskeStrokes",
+    "Recording",
+    "read",
+    "read_fit_strokes",
+    "read_imu",
+    "read_quiske",
+    "read_speedcoach",
+    "sniff_format",
+]

@@ -1,0 +1,749 @@
+"""Raw IMU recordings (CSV or Parquet) -> validated, cleaned :class:`Recording`.
+
+The seed schema is one row per sample with columns ``t, ax, ay, az, gx, gy, gz``: time [s],
+specific force (gravity included) [m/s²] and angular rate [rad/s], all in the sensor frame.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .._errors import InputError
+from ._common import G0, csv_rows, decode_text, locate, parse_float_cells, read_bytes
+
+__all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
+
+#: Column names of the seed IMU schema, in order.
+IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
+
+_TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+_ACC_SCALE = {"m/s2": 1.0, "g": G0}
+_GYRO_SCALE = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
+
+#: Cleaning counters every Recording from :func:`read_imu` carries (all present, maybe 0).
+CLEANING_KEYS = (
+    "duplicate_timestamps_dropped",
+    "nan_interpolated",
+    "nan_samples_dropped",
+    "segments_split",
+    "short_time_gaps",
+    "saturated_samples",
+)
+
+# A plateau of this many samples at a channel's extreme (its max or min over the recording)
+# counts as saturation; a single sample at the maximum is just the maximum.
+_SATURATION_RUN = 3
+# Sample rates above this are not an IMU on a boat; they mean a wrong time unit.
+_MAX_RATE = 10_000.0
+# Largest plausible |value| in the file: time (epoch ns is ~1.7e18) and any IMU channel in any
+# accepted unit (a gyro's 4000 deg/s, an accelerometer's 400 g). Beyond it a cell is garbage,
+# and would overflow in arithmetic.
+_MAX_ABS_TIME = 1e20
+_MAX_ABS_DATA = 1e6
+# Largest plausible |t| [s] after unit conversion (about 3000 years).
+_MAX_T_SECONDS = 1e11
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """One IMU recording on the file's clock, validated and cleaned.
+
+    Attributes
+    ----------
+    t : float64 array, shape (N,)
+        Sample times [s], strictly increasing (the file's clock, not shifted to 0).
+    acc : float64 array, shape (N, 3)
+        Specific force ``ax, ay, az`` [m/s²], gravity included, sensor frame.
+    gyro : float64 array, shape (N, 3)
+        Angular rate ``gx, gy, gz`` [rad/s], sensor frame.
+    path : str or None
+        File it was read from.
+    cleaning : dict of str -> int
+        What the reader did or noticed, see :data:`CLEANING_KEYS` and :func:`read_imu`.
+    segment_starts : int array, shape (S,)
+        Index of the first sample of each contiguous segment; ``[0]`` when the recording was
+        not split. Between segments there is a gap longer than ``max_gap`` (a long NaN run or
+        missing samples); use :meth:`split` to get the segments as Recordings.
+    interpolated : bool array, shape (N,)
+        Samples with at least one linearly interpolated value (short NaN runs).
+    saturated : bool array, shape (N,)
+        Samples where at least one channel sits on its largest or smallest value over the
+        recording for 3 or more consecutive samples (sensor range hit); the data is kept.
+    ignored_columns : tuple of str
+        Columns of the file that were not used.
+
+    All arrays are read-only. All values are finite.
+    """
+
+    t: np.ndarray
+    acc: np.ndarray
+    gyro: np.ndarray
+    path: str | None = None
+    cleaning: dict[str, int] = field(default_factory=dict)
+    segment_starts: np.ndarray | None = None
+    interpolated: np.ndarray | None = None
+    saturated: np.ndarray | None = None
+    ignored_columns: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        t = np.array(self.t, dtype=np.float64)
+        acc = np.array(self.acc, dtype=np.float64)
+        gyro = np.array(self.gyro, dtype=np.float64)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if t.ndim != 1 or acc.shape != (n, 3) or gyro.shape != (n, 3):
+            raise ValueError(
+                f"need t (N,), acc (N, 3), gyro (N, 3); got {t.shape}, {acc.shape}, {gyro.shape}"
+            )
+        if not (np.isfinite(t).all() and np.isfinite(acc).all() and np.isfinite(gyro).all()):
+            raise ValueError("Recording arrays must be finite")
+        if n > 1 and not (np.diff(t) > 0).all():
+            raise ValueError("Recording.t must be strictly increasing")
+        seg = (
+            np.zeros(1 if n else 0, dtype=np.int64)
+            if self.segment_starts is None
+            else np.array(self.segment_starts, dtype=np.int64)
+        )
+        if n and (
+            seg.ndim != 1
+            or seg.size == 0
+            or seg[0] != 0
+            or (np.diff(seg) <= 0).any()
+            or seg[-1] >= n
+        ):
+            raise ValueError("segment_starts must start at 0 and increase within [0, N)")
+        masks = {}
+        for name in ("interpolated", "saturated"):
+            v = getattr(self, name)
+            m = np.zeros(n, dtype=bool) if v is None else np.array(v, dtype=bool)
+            if m.shape != (n,):
+                raise ValueError(f"{name} must have shape (N,), got {m.shape}")
+            masks[name] = m
+        arrays = {"t": t, "acc": acc, "gyro": gyro, "segment_starts": seg, **masks}
+        for name, a in arrays.items():
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "cleaning", dict(self.cleaning))
+        object.__setattr__(self, "ignored_columns", tuple(self.ignored_columns))
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def fs(self) -> float:
+        """Median sample rate [Hz] (NaN for fewer than 2 samples)."""
+        if len(self) < 2:
+            return float("nan")
+        return float(1.0 / np.median(np.diff(self.t)))
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s], gaps included."""
+        return float(self.t[-1] - self.t[0]) if len(self) else 0.0
+
+    @property
+    def n_segments(self) -> int:
+        """Number of contiguous segments (1 when the recording was not split)."""
+        return int(self.segment_starts.size)
+
+    def split(self) -> list[Recording]:
+        """The contiguous segments as separate Recordings (``[self]`` if not split).
+
+        Each segment keeps ``path``, ``ignored_columns`` and a copy of ``cleaning`` (whose
+        counts describe the whole file, not the segment).
+        """
+        if self.n_segments <= 1:
+            return [self]
+        bounds = [*self.segment_starts.tolist(), len(self)]
+        return [
+            replace(
+                self,
+                t=self.t[a:b],
+                acc=self.acc[a:b],
+                gyro=self.gyro[a:b],
+                segment_starts=None,
+                interpolated=self.interpolated[a:b],
+                saturated=self.saturated[a:b],
+                cleaning=dict(self.cleaning),
+            )
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
+
+
+def read_imu(
+    path: str | Path,
+    *,
+    columns: Mapping[str, str] | None = None,
+    time_unit: str = "s",
+    accel_unit: str = "m/s2",
+    gyro_unit: str = "rad/s",
+    format: str = "auto",
+    max_gap: float = 0.1,
+    min_rate: float = 20.0,
+    min_duration: float = 10.0,
+    check_units: bool = True,
+) -> Recording:
+    """Read a raw IMU recording from CSV or Parquet, validate it and clean it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    columns : mapping of str -> str, optional
+        Our column name (``t, ax, ay, az, gx, gy, gz``) -> the file's column name, for the
+        columns whose names differ. Unmapped names are looked up as is (case-insensitive).
+    time_unit : {"s", "ms", "us", "ns"}
+        Unit of the time column. Ignored for Parquet timestamp columns, which carry their unit.
+    accel_unit : {"m/s2", "g"}
+        Unit of ``ax, ay, az``.
+    gyro_unit : {"rad/s", "deg/s"}
+        Unit of ``gx, gy, gz``.
+    format : {"auto", "csv", "parquet"}
+        ``"auto"`` picks Parquet for ``.parquet``/``.pq`` files or files starting with the
+        Parquet magic bytes, else CSV (``,``, ``;`` or tab separated, ``#`` comment lines).
+    max_gap : float
+        Longest gap [s] bridged by linear interpolation of a NaN run (measured from the last
+        good sample before to the first good one after). Longer NaN runs are dropped and, like
+        missing samples with a time step above ``max_gap``, split the recording into segments.
+    min_rate : float
+        Lowest acceptable median sample rate [Hz] (stroke segmentation needs >= 20 Hz).
+    min_duration : float
+        Shortest acceptable contiguous segment [s] (about three strokes).
+    check_units : bool
+        Check that accelerations look like m/s² with gravity (median |a| near 9.81) and angular
+        rates like rad/s. Set False only for data you know to be odd (e.g. free fall).
+
+    Returns
+    -------
+    Recording
+        With ``cleaning`` counts (see :data:`CLEANING_KEYS`):
+        ``duplicate_timestamps_dropped`` (repeated time stamps; the first row is kept),
+        ``nan_interpolated`` (samples with interpolated values), ``nan_samples_dropped``
+        (samples in NaN runs too long to bridge or at the ends), ``segments_split`` (number of
+        splits), ``short_time_gaps`` (time steps above 1.5x the median but within ``max_gap``,
+        kept as they are) and ``saturated_samples``.
+
+    Raises
+    ------
+    InputError
+        For every problem with the file, naming the file and the 1-based line (CSV) or data row
+        (Parquet) and column: unreadable/empty/binary/non-UTF-8 file, missing columns (the
+        message lists the columns found), non-numeric or infinite cells, missing time values,
+        rows with too few fields, time going backwards (the reader never sorts), sample rate
+        below ``min_rate`` or implausible (with a ``time_unit`` suggestion), no contiguous
+        stretch of ``min_duration``, and (with ``check_units``) values that look like g instead
+        of m/s², or deg/s instead of rad/s. Unit contradictions are errors, not warnings, even
+        when the unit was given explicitly: a wrong unit silently scales everything downstream.
+    """
+    if format not in ("auto", "csv", "parquet"):
+        raise InputError(
+            f"unknown IMU format {format!r}", column="format", fix="use 'auto', 'csv' or 'parquet'"
+        )
+    for name, val, table in (
+        ("time_unit", time_unit, _TIME_SCALE),
+        ("accel_unit", accel_unit, _ACC_SCALE),
+        ("gyro_unit", gyro_unit, _GYRO_SCALE),
+    ):
+        if val not in table:
+            raise InputError(
+                f"unknown unit {val!r}",
+                column=name,
+                fix=f"use one of {', '.join(map(repr, table))}",
+            )
+    if not max_gap > 0 or not min_rate > 0 or not min_duration >= 0:
+        raise InputError("max_gap and min_rate must be > 0 and min_duration >= 0")
+    mapping = _column_mapping(columns)
+    raw = read_bytes(path)
+    is_parquet = format == "parquet" or (
+        format == "auto"
+        and (Path(path).suffix.lower() in (".parquet", ".pq") or raw[:4] == b"PAR1")
+    )
+    if is_parquet:
+        t, data, lines, ignored, t_in_seconds = _read_parquet(raw, path, mapping)
+    else:
+        t, data, lines, ignored = _read_csv(raw, path, mapping)
+        t_in_seconds = False
+    if not t_in_seconds:
+        t = t * _TIME_SCALE[time_unit]
+    return _clean(
+        t,
+        data,
+        lines,
+        path=str(path),
+        time_unit=None if t_in_seconds else time_unit,
+        accel_unit=accel_unit,
+        gyro_unit=gyro_unit,
+        max_gap=max_gap,
+        min_rate=min_rate,
+        min_duration=min_duration,
+        check_units=check_units,
+        ignored=ignored,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# file parsing
+
+
+def _column_mapping(columns: Mapping[str, str] | None) -> dict[str, str]:
+    mapping = {c: c for c in IMU_COLUMNS}
+    if columns is None:
+        return mapping
+    if not isinstance(columns, Mapping):
+        raise InputError(
+            "columns must be a mapping from our names to the file's names",
+            column="columns",
+            fix="e.g. columns={'t': 'time', 'ax': 'acc_x'}",
+        )
+    for ours, theirs in columns.items():
+        if ours not in mapping:
+            raise InputError(
+                f"unknown column name {ours!r} in columns=",
+                column="columns",
+                fix=f"keys must be among {', '.join(IMU_COLUMNS)}",
+            )
+        if not isinstance(theirs, str):
+            raise InputError(f"file column for {ours!r} must be a string", column="columns")
+        mapping[ours] = theirs
+    if len({v.strip().lower() for v in mapping.values()}) != len(mapping):
+        raise InputError(
+            "columns= maps two of our columns to the same file column",
+            column="columns",
+            fix="give each of t, ax, ay, az, gx, gy, gz its own file column",
+        )
+    return mapping
+
+
+def _resolve(header: list[str], mapping: dict[str, str], path) -> tuple[list[int], list[str]]:
+    """Indices of our columns in ``header`` (exact match first, then case-insensitive)."""
+    stripped = [h.strip() for h in header]
+    idx, missing = [], []
+    for ours in IMU_COLUMNS:
+        want = mapping[ours]
+        hits = [i for i, h in enumerate(stripped) if h == want]
+        if not hits:
+            hits = [i for i, h in enumerate(stripped) if h.lower() == want.strip().lower()]
+        if len(hits) > 1:
+            raise InputError(
+                f"column {want!r} appears {len(hits)} times in the header",
+                path=path,
+                column=want,
+                fix="rename the duplicates",
+            )
+        if not hits:
+            missing.append(want)
+        else:
+            idx.append(hits[0])
+    if missing:
+        found = ", ".join(repr(h) for h in stripped) or "none"
+        raise InputError(
+            f"missing column(s) {', '.join(map(repr, missing))}; columns found: {found}",
+            path=path,
+            fix="rename the file's columns to t, ax, ay, az, gx, gy, gz or pass "
+            "columns={'t': '<file name>', ...}",
+        )
+    ignored = [h for i, h in enumerate(stripped) if i not in idx]
+    return idx, ignored
+
+
+# Missing-value spellings for the pandas fast path (case variants; the slow path lower-cases).
+_NA = ["", "nan", "NaN", "NAN", "na", "NA", "n/a", "N/A", "null", "NULL", "None", "none"]
+
+
+def _read_csv(raw: bytes, path, mapping):
+    text = decode_text(raw, path, kind="CSV")
+    # The header is the first line that is neither blank nor a '#' comment.
+    lines_txt = text.split("\n")
+    h = next(
+        (i for i, s in enumerate(lines_txt) if s.strip() and not s.lstrip().startswith("#")),
+        None,
+    )
+    if h is None:
+        raise InputError("file has no header line (only blank or '#' lines)", path=path)
+    head = lines_txt[h]
+    delim = max((",", ";", "\t"), key=head.count) if any(d in head for d in ",;\t") else ","
+    fast = _read_csv_fast(lines_txt, h, delim, path, mapping)
+    if fast is not None:
+        return fast
+    return _read_csv_slow(lines_txt, h, delim, path, mapping)
+
+
+def _read_csv_fast(lines_txt, h, delim, path, mapping):
+    """pandas' C parser for plain files (no quotes, comments, blank or ragged lines).
+
+    Returns None whenever anything is unusual; the slow path then either parses the file the
+    same way or raises the InputError with the exact line and column.
+    """
+    import pandas as pd
+
+    _, header = next(csv_rows(lines_txt[h], delim, path))
+    idx, ignored = _resolve(header, mapping, path)
+    body = lines_txt[h + 1 :]
+    while body and not body[-1].strip():
+        body.pop()
+    if not body:
+        return None
+    width = len(header) - 1
+    for ln in body:
+        # Per-line delimiter count is exact here because the quote check below rejects quotes.
+        if ln.count(delim) != width or not ln.strip():
+            return None
+    text = "\n".join(body)
+    if '"' in text or "#" in text:
+        return None
+    try:
+        df = pd.read_csv(
+            io.StringIO(text),
+            sep=delim,
+            header=None,
+            usecols=idx,
+            dtype=dict.fromkeys(idx, np.float64),
+            na_values=_NA,
+            keep_default_na=False,
+            engine="c",
+        )
+    except (ValueError, pd.errors.ParserError):
+        return None
+    values = df[idx].to_numpy(dtype=np.float64)
+    if (
+        values.shape != (len(body), 7)
+        or not np.isfinite(values[:, 0]).all()
+        or np.isinf(values).any()
+        or np.abs(values[:, 0]).max() > _MAX_ABS_TIME
+        or np.nan_to_num(np.abs(values[:, 1:]), nan=0.0).max() > _MAX_ABS_DATA
+    ):
+        return None
+    lines = np.arange(h + 2, h + 2 + len(body), dtype=np.int64)
+    return values[:, 0].copy(), values[:, 1:].copy(), lines, tuple(ignored)
+
+
+def _read_csv_slow(lines_txt, h, delim, path, mapping):
+    """csv-module parser that knows the line of every cell (for exact error messages)."""
+    body = "\n".join(lines_txt[h:])
+    rows = csv_rows(body, delim, path)
+    _, header = next(rows)
+    idx, ignored = _resolve(header, mapping, path)
+    width = len(header)
+    cells: list[list[str]] = [[] for _ in IMU_COLUMNS]
+    line_no: list[int] = []
+    for rel, row in rows:
+        line = rel + h
+        if not row or all(not c.strip() for c in row):
+            continue
+        if row[0].lstrip().startswith("#"):
+            continue
+        if len(row) != width:
+            # A trailing delimiter (empty last field) is harmless; anything else shifts columns.
+            if len(row) > width and all(not c.strip() for c in row[width:]):
+                row = row[:width]
+            else:
+                raise InputError(
+                    f"expected {width} fields as in the header, found {len(row)}",
+                    path=path,
+                    row=line,
+                    fix="check the delimiter and quoting of this line",
+                )
+        for k, i in enumerate(idx):
+            cells[k].append(row[i])
+        line_no.append(line)
+    if not line_no:
+        raise InputError("no data rows after the header", path=path, fix="pass a file with data")
+    lines = np.asarray(line_no, dtype=np.int64)
+    names = [header[i].strip() for i in idx]
+    t = parse_float_cells(
+        cells[0],
+        path=path,
+        column=names[0],
+        lines=lines,
+        allow_missing=False,
+        max_abs=_MAX_ABS_TIME,
+    )
+    data = np.column_stack(
+        [
+            parse_float_cells(
+                cells[k], path=path, column=names[k], lines=lines, max_abs=_MAX_ABS_DATA
+            )
+            for k in range(1, 7)
+        ]
+    )
+    return t, data, lines, tuple(ignored)
+
+
+def _read_parquet(raw: bytes, path, mapping):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(io.BytesIO(raw))
+        schema = pf.schema_arrow
+    except Exception as exc:  # pyarrow raises many types on garbage; all mean "not Parquet"
+        raise InputError(
+            f"not a readable Parquet file ({type(exc).__name__}: {str(exc)[:80]})",
+            path=path,
+            fix="pass a Parquet file written by pyarrow/pandas, or a CSV file",
+        ) from None
+    idx, ignored = _resolve(list(schema.names), mapping, path)
+    names = [schema.names[i] for i in idx]
+    try:
+        table = pf.read(columns=names)
+    except Exception as exc:  # corrupt pages or unsupported encodings, again third-party
+        raise InputError(
+            f"cannot read Parquet data ({type(exc).__name__}: {str(exc)[:80]})", path=path
+        ) from None
+    if table.num_rows == 0:
+        raise InputError("no data rows", path=path, fix="pass a file with data")
+    cols = []
+    t_in_seconds = False
+    for k, name in enumerate(names):
+        col = table.column(name)
+        typ = col.type
+        if k == 0 and (pa.types.is_timestamp(typ) or pa.types.is_duration(typ)):
+            per_s = {"s": 1.0, "ms": 1e3, "us": 1e6, "ns": 1e9}[typ.unit]
+            ints = col.cast(pa.int64()).to_numpy(zero_copy_only=False)
+            vals = ints.astype(np.float64) / per_s
+            if col.null_count:
+                vals[np.asarray(col.is_null())] = np.nan
+            t_in_seconds = True
+        elif pa.types.is_integer(typ) or pa.types.is_floating(typ) or pa.types.is_decimal(typ):
+            vals = col.cast(pa.float64()).to_numpy(zero_copy_only=False).astype(np.float64)
+        elif pa.types.is_string(typ) or pa.types.is_large_string(typ):
+            cells = ["" if v is None else v for v in col.to_pylist()]
+            vals = parse_float_cells(cells, path=path, column=name, lines=None)
+        else:
+            raise InputError(f"column has type {typ}, expected numbers", path=path, column=name)
+        limit = _MAX_ABS_TIME if k == 0 else _MAX_ABS_DATA
+        bad = np.isinf(vals) | (np.abs(np.nan_to_num(vals, nan=0.0)) > limit)
+        if k > 0 and bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(
+                f"data row {i + 1}: non-finite or implausibly large value {vals[i]!r}",
+                path=path,
+                column=name,
+            )
+        cols.append(vals)
+    t = cols[0]
+    bad = ~np.isfinite(t) | (np.abs(np.nan_to_num(t, nan=0.0)) > _MAX_ABS_TIME)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(
+            f"data row {i + 1}: missing or non-finite time", path=path, column=names[0]
+        )
+    return t, np.column_stack(cols[1:]), None, tuple(ignored), t_in_seconds
+
+
+# --------------------------------------------------------------------------------------------
+# validation and cleaning
+
+
+def _err(problem: str, *, path, lines, i, column=None, fix=None) -> InputError:
+    """InputError locating sample ``i``: file line for CSV, data row for Parquet."""
+    row, prefix = locate(lines, i)
+    return InputError(prefix + problem, path=path, row=row, column=column, fix=fix)
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and stop (exclusive) indices of the True runs of a 1-D bool array."""
+    d = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str | None:
+    """Message if the median step ``dt_med`` [s] gives an unusable rate, with a unit hint."""
+    fs = 1.0 / dt_med
+    if min_rate <= fs <= _MAX_RATE:
+        return None
+    hint = ""
+    if time_unit is not None:
+        for alt, scale in _TIME_SCALE.items():
+            fs_alt = fs * _TIME_SCALE[time_unit] / scale
+            if alt != time_unit and max(min_rate, 20.0) <= fs_alt <= 2000.0:
+                hint = f"; the time column looks like {alt}: pass time_unit={alt!r}"
+                break
+    raw_step = dt_med / (_TIME_SCALE[time_unit] if time_unit else 1.0)
+    unit = time_unit or "s"
+    if fs < min_rate:
+        return (
+            f"median time step {raw_step:.4g} {unit} means {fs:.3g} Hz, below the {min_rate:g} Hz "
+            f"that stroke segmentation needs{hint}"
+        )
+    return f"median time step {raw_step:.4g} {unit} means an implausible {fs:.3g} Hz{hint}"
+
+
+def _clean(
+    t,
+    data,
+    lines,
+    *,
+    path,
+    time_unit,
+    accel_unit,
+    gyro_unit,
+    max_gap,
+    min_rate,
+    min_duration,
+    check_units,
+    ignored,
+) -> Recording:
+    cleaning = dict.fromkeys(CLEANING_KEYS, 0)
+    big = np.abs(t) > _MAX_T_SECONDS
+    if big.any():
+        i = int(np.argmax(big))
+        raise _err(
+            f"time {t[i]:.6g} s is implausible",
+            path=path,
+            lines=lines,
+            i=i,
+            fix="check time_unit ('s', 'ms', 'us' or 'ns')",
+        )
+    fix_time = "the reader does not sort: sort the file by time, or split concatenated files"
+    # 1. time must never go backwards: a shuffled or concatenated file is not ours to repair.
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise _err(
+            f"time goes backwards ({t[i]:.6g} s after {t[i - 1]:.6g} s)",
+            path=path,
+            lines=lines,
+            i=i,
+            fix=fix_time,
+        )
+    # 2. repeated time stamps: keep the first row of each.
+    dup = np.concatenate(([False], dt == 0))
+    if dup.any():
+        cleaning["duplicate_timestamps_dropped"] = int(dup.sum())
+        keep = ~dup
+        t, data = t[keep], data[keep]
+        lines = None if lines is None else lines[keep]
+    n = t.size
+    if n < 2:
+        raise InputError(
+            f"only {n} distinct time stamp(s)", path=path, fix="pass a longer recording"
+        )
+    # 3. sample rate (before NaN handling, which needs a sensible time base).
+    dt_med = float(np.median(np.diff(t)))
+    msg = _rate_problem(dt_med, time_unit, min_rate)
+    if msg:
+        raise InputError(msg, path=path)
+    # 4. NaN runs: interpolate the short ones per channel, drop the long ones (and split there).
+    interp = np.zeros(n, dtype=bool)
+    drop = np.zeros(n, dtype=bool)
+    for c in range(6):
+        col = data[:, c]
+        starts, stops = _runs(np.isnan(col))
+        for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+            if a == 0 or b == n or t[b] - t[a - 1] > max_gap:
+                drop[a:b] = True
+            else:
+                col[a:b] = np.interp(t[a:b], (t[a - 1], t[b]), (col[a - 1], col[b]))
+                interp[a:b] = True
+    if drop.any():
+        cleaning["nan_samples_dropped"] = int(drop.sum())
+        keep = ~drop
+        t, data, interp = t[keep], data[keep], interp[keep]
+        lines = None if lines is None else lines[keep]
+        if t.size < 2:
+            raise InputError(
+                "no usable samples: the data columns are (almost) all empty", path=path
+            )
+    cleaning["nan_interpolated"] = int(interp.sum())
+    # 5. segments: split where a time step exceeds max_gap (dropped NaN runs or lost samples).
+    dt = np.diff(t)
+    cuts = np.flatnonzero(dt > max_gap) + 1
+    cleaning["segments_split"] = int(cuts.size)
+    cleaning["short_time_gaps"] = int(((dt > 1.5 * dt_med) & (dt <= max_gap)).sum())
+    seg = np.concatenate(([0], cuts)).astype(np.int64)
+    bounds = np.concatenate((seg, [t.size]))
+    seg_dur = t[bounds[1:] - 1] - t[bounds[:-1]]
+    longest = float(seg_dur.max())
+    if longest < min_duration:
+        extra = (
+            f" (longest of {seg.size} segments between gaps > {max_gap:g} s)"
+            if seg.size > 1
+            else ""
+        )
+        raise InputError(
+            f"recording is only {longest:.3g} s long{extra}; need at least {min_duration:g} s "
+            "(about three strokes)",
+            path=path,
+            fix="pass a longer recording",
+        )
+    # 6. units.
+    acc = data[:, :3] * _ACC_SCALE[accel_unit]
+    gyro = data[:, 3:] * _GYRO_SCALE[gyro_unit]
+    if check_units:
+        _check_units(acc, gyro, path=path, accel_unit=accel_unit, gyro_unit=gyro_unit)
+    # 7. saturation: a plateau at a channel's largest or smallest value means the sensor range
+    # was hit. Both ends separately, because calibration offsets make the range asymmetric.
+    sat = np.zeros(t.size, dtype=bool)
+    for x in (*acc.T, *gyro.T):
+        lo, hi = x.min(), x.max()
+        if lo == hi:  # a constant (dead) channel is not saturated
+            continue
+        for v in (lo, hi):
+            starts, stops = _runs(x == v)
+            for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+                if b - a >= _SATURATION_RUN:
+                    sat[a:b] = True
+    cleaning["saturated_samples"] = int(sat.sum())
+    return Recording(
+        t=t,
+        acc=acc,
+        gyro=gyro,
+        path=path,
+        cleaning=cleaning,
+        segment_starts=seg,
+        interpolated=interp,
+        saturated=sat,
+        ignored_columns=ignored,
+    )
+
+
+def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
+    """InputError if the magnitudes contradict the declared units (see :func:`read_imu`)."""
+    # Median, not mean: a few spikes (oar clunks, knocks) must not decide the unit.
+    a = float(np.median(np.linalg.norm(acc, axis=1)))
+    skip = "pass check_units=False to skip this check"
+    if not (G0 / 2.5 <= a <= 2.5 * G0):
+        if accel_unit == "m/s2" and 1 / 2.5 <= a <= 2.5:
+            raise InputError(
+                f"median |a| is {a:.3g}, close to 1 rather than 9.81 m/s²: the accelerometer "
+                "columns look like g (or gravity was removed)",
+                path=path,
+                column="ax, ay, az",
+                fix="pass accel_unit='g' (this reader needs raw accelerations with gravity)",
+            )
+        if accel_unit == "g" and G0 / 2.5 <= a / G0 <= 2.5 * G0:
+            raise InputError(
+                f"median |a| is {a / G0:.3g} g in the file's values, i.e. {a:.3g} m/s²: the "
+                "accelerometer columns look like m/s² already",
+                path=path,
+                column="ax, ay, az",
+                fix="pass accel_unit='m/s2'",
+            )
+        raise InputError(
+            f"median |a| is {a:.3g} m/s², far from gravity (9.81 m/s²): this reader needs raw "
+            "accelerometer data with gravity included",
+            path=path,
+            column="ax, ay, az",
+            fix=f"check accel_unit, or {skip}",
+        )
+    w = np.linalg.norm(gyro, axis=1)
+    w_med, w_99 = float(np.median(w)), float(np.quantile(w, 0.99))
+    # No boat turns at 20 rad/s (1150 deg/s); 70 rad/s is beyond any gyro's range in rad/s.
+    if w_med > 20.0 or w_99 > 70.0:
+        if gyro_unit == "rad/s":
+            fix = "pass gyro_unit='deg/s'"
+        else:
+            fix = f"check the gyro unit, or {skip}"
+        raise InputError(
+            f"angular rates are implausible in {gyro_unit} (median |ω| {w_med:.3g} rad/s, "
+            f"99th percentile {w_99:.3g} rad/s): they look like deg/s",
+            path=path,
+            column="gx, gy, gz",
+            fix=fix,
+        )

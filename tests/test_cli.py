@@ -1,0 +1,125 @@
+"""The command line: outputs, overwrite protection, one-line errors with exit status 2."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rowbayes.cli import main
+
+REQUIRED = [
+    "t",
+    "x",
+    "v",
+    "a",
+    "theta",
+    "omega",
+    "s",
+    "s_ddot",
+    "F_thrust",
+    "F_drag",
+    "E_in",
+    "E_drag",
+    "E_k",
+    "W_dist",
+    "ax",
+    "ay",
+    "az",
+    "gx",
+    "gy",
+    "gz",
+]
+
+
+def test_simulate_writes_the_documented_columns(tmp_path):
+    out = tmp_path / "run.csv"
+    assert (
+        main(
+            [
+                "simulate",
+                "--preset",
+                "8+",
+                "--duration",
+                "5",
+                "--dt",
+                "0.002",
+                "--set",
+                "alpha=100",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    df = pd.read_csv(out)
+    assert set(REQUIRED) <= set(df.columns)
+    assert len(df) == 2501
+    assert df.t.iloc[-1] == pytest.approx(5.0)
+    assert np.all(np.isfinite(df.to_numpy()))
+
+
+def test_simulate_steady_writes_one_periodic_stroke(tmp_path):
+    out = tmp_path / "stroke.parquet"
+    assert main(["simulate", "--steady", "--model", "baseline", "--out", str(out)]) == 0
+    df = pd.read_parquet(out)
+    assert set(REQUIRED) <= set(df.columns)
+    assert df.t.iloc[-1] == pytest.approx(2.0)  # one 30 spm stroke
+    assert df.v.iloc[-1] == pytest.approx(df.v.iloc[0], rel=1e-9)
+
+
+def test_refuses_to_overwrite_without_force(tmp_path, capsys):
+    out = tmp_path / "run.csv"
+    out.write_text("precious\n")
+    assert main(["simulate", "--duration", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--force" in err and str(out) in err
+    assert out.read_text() == "precious\n"
+    assert main(["simulate", "--duration", "1", "--out", str(out), "--force"]) == 0
+    assert out.read_text() != "precious\n"
+
+
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--set", "drive_fraction=1.2"], "drive_fraction=1.2 is outside its range (0, 1)"),
+        (["--set", "nonsense=1"], "unknown parameter 'nonsense'"),
+        (["--set", "alpha"], "is not name=value"),
+        (["--dt", "0.5"], "dt=0.5 s is too coarse"),
+        (["--out-format-typo"], None),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_no_file(tmp_path, capsys, args, expect):
+    out = tmp_path / "run.csv"
+    if expect is None:  # argparse's own usage errors also exit 2
+        with pytest.raises(SystemExit) as exc:
+            main(["simulate", *args, "--out", str(out)])
+        assert exc.value.code == 2
+    else:
+        assert main(["simulate", *args, "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("rowbayes: error:") and expect in err and "\n" not in err
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []  # no temporary left behind either
+
+
+def test_unknown_output_format(tmp_path, capsys):
+    assert main(["simulate", "--duration", "1", "--out", str(tmp_path / "run.xlsx")]) == 2
+    assert ".csv or .parquet" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_figures_writes_eight_pngs_and_protects_them(tmp_path, capsys):
+    assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 0
+    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert len(pngs) == 8 and pngs[0].startswith("fig1_")
+    for p in tmp_path.glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+def test_help_for_every_subcommand(capsys):
+    for cmd in ("simulate", "figures", "demo"):
+        with pytest.raises(SystemExit) as exc:
+            main([cmd, "--help"])
+        assert exc.value.code == 0
+        assert "usage: rowbayes" in capsys.readouterr().out

@@ -1,0 +1,416 @@
+"""Simulator: reference problems, convergence orders, steady state, gradients, presets."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from rowbayes.sim import (
+    PARAM_RANGES,
+    PRESET_SOURCES,
+    PRESETS,
+    Params,
+    forcing_at_time,
+    preset,
+    replace,
+    shape_mean,
+    simulate,
+    steady_state,
+    thrust_scale,
+    thrust_shape,
+)
+from rowbayes.sim._dynamics import N_STATE, V, rk4_step
+
+# --- parameters ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name, bad",
+    [
+        ("m_hull", -1.0),
+        ("m_crew", -5.0),
+        ("k_drag", 0.0),
+        ("drive_fraction", 1.0),
+        ("drive_fraction", 0.0),
+        ("recovery_blend", 1.5),
+        ("beta_a", 1.0),
+        ("Iyy", 0.0),
+        ("alpha", -0.1),
+        ("stroke_rate_spm", 200.0),
+        ("k_theta", np.nan),
+    ],
+)
+def test_bad_parameter_names_itself_and_its_range(name, bad):
+    with pytest.raises(ValueError, match=rf"{name}=.*outside its range"):
+        Params(**{name: bad})
+
+
+def test_bad_choice_and_unknown_name():
+    with pytest.raises(ValueError, match="thrust_kind='triangle' must be one of"):
+        Params(thrust_kind="triangle")
+    with pytest.raises(ValueError, match="unknown parameter 'foo'"):
+        replace(Params(), foo=1.0)
+    # the listing's names are accepted
+    assert replace(Params(), alpha_pitch=1.25, beta_pitchrate=0.5).beta == 0.5
+
+
+def test_batched_params_are_validated_elementwise():
+    Params(alpha=np.array([0.0, 1.0, 2.0]))
+    with pytest.raises(ValueError, match="alpha=-1 is outside"):
+        Params(alpha=np.array([0.0, -1.0]))
+
+
+def test_validation_is_skipped_for_tracers_not_for_values():
+    # inside jit the values are tracers; construction must not try to compare them
+    f = jax.jit(lambda a: replace(Params(), alpha=a).alpha * 2.0)
+    assert float(f(3.0)) == 6.0
+
+
+def test_time_step_must_be_much_smaller_than_the_stroke():
+    with pytest.raises(ValueError, match=r"dt=0.5 s is too coarse"):
+        simulate(Params(), 10.0, 0.5)
+    with pytest.raises(ValueError, match="duration"):
+        simulate(Params(), -1.0, 1e-3)
+
+
+def test_presets_have_a_source_for_every_value():
+    for name, values in PRESETS.items():
+        assert set(values) == set(PRESET_SOURCES[name])
+        preset(name)  # validates
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("4x")
+
+
+def test_seed_preset_is_the_listing_defaults():
+    # MultibodyParams defaults of listing E.1 (Table 1: F_peak 3000 N, beta 2.5/3.0, cosine)
+    p = preset("seed")
+    assert (p.m_total, p.k_drag, p.F_peak, p.beta_a, p.beta_b) == (750.0, 40.0, 3000.0, 2.5, 3.0)
+    assert (p.stroke_rate_spm, p.drive_fraction, p.recovery_shape) == (30.0, 0.45, "cosine")
+    assert (p.Iyy, p.k_theta, p.c_theta, p.k_trim) == (1200.0, 5.0e4, 2.5e3, 1.8e4)
+
+
+def test_eight_preset_is_plausible():
+    """REFERENCE.md: 8+ winners 6.21–6.28 m/s at 37–40 spm; pitch of the order of a degree."""
+    st = steady_state(preset("8+"))
+    assert 5.9 < float(st.v_mean) < 6.3
+    per_rower = float(st.power) / 8
+    assert 250 < per_rower < 450  # propulsive W per rower (≈ 400–700 W at the handle)
+    pitch_pp = np.degrees(float(jnp.max(st.theta) - jnp.min(st.theta)))
+    assert 0.3 < pitch_pp < 2.0
+    v_range = float(jnp.max(st.v) - jnp.min(st.v)) / float(st.v_mean)
+    assert 0.1 < v_range < 0.4  # Atkinson's single: ±19 %; an eight fluctuates less
+    assert 0.002 < float(st.disturbance_fraction) < 0.03
+
+
+# --- forcing ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"thrust_kind": "square"},
+        {"thrust_kind": "sine", "sine_gamma": 1.0},
+        {"thrust_kind": "sine", "sine_gamma": 2.0},
+        {"thrust_kind": "sine", "sine_gamma": 3.5},
+        {"thrust_kind": "beta", "beta_a": 2.5, "beta_b": 3.0},
+        {"thrust_kind": "beta", "beta_a": 4.0, "beta_b": 1.5},
+    ],
+)
+def test_shape_mean_matches_quadrature(over):
+    p = Params(**over)
+    num, _ = quad(lambda u: float(thrust_shape(jnp.asarray(u), p)), 0.0, 1.0, limit=200)
+    assert float(shape_mean(p)) == pytest.approx(num, rel=1e-7)
+    # peak normalisation: the shape's maximum is 1
+    u = jnp.linspace(0.0, 1.0, 20001)
+    assert float(jnp.max(thrust_shape(u, p))) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_appendix_eq3_prints_the_wrong_gamma():
+    """Appendix eq. (3) has Γ(γ+1) in the numerator; the exact mean of sin^γ has Γ((γ+1)/2)."""
+    from scipy.special import gamma
+
+    g = 2.0
+    printed = gamma(g + 1) / (np.sqrt(np.pi) * gamma(g / 2 + 1))
+    assert printed == pytest.approx(1.128, abs=1e-3)
+    assert float(shape_mean(Params(thrust_kind="sine", sine_gamma=g))) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("kind", ["square", "sine", "beta"])
+def test_impulse_normalisation_gives_the_requested_impulse(kind):
+    p = Params(thrust_kind=kind, thrust_norm="impulse", impulse=1234.0, stroke_rate_spm=33.0)
+    t = jnp.linspace(0.0, p.period, 400001)
+    F = forcing_at_time(t, p)[0]
+    J = float(jnp.sum(0.5 * (F[1:] + F[:-1]) * jnp.diff(t)))
+    assert J == pytest.approx(1234.0, rel=2e-4)  # trapezoid error at the square wave's jumps
+    assert float(thrust_scale(p)) > 0
+
+
+def test_slide_derivatives_are_consistent():
+    """s_dot and s_ddot are the time derivatives of s (central differences, all shapes)."""
+    for shape, blend in (("cosine", 0.0), ("poly", 0.0), ("blend", 0.3)):
+        p = Params(recovery_shape=shape, recovery_blend=blend)
+        t = jnp.linspace(0.01, 1.99, 397)  # avoid the catch/finish kinks in s_ddot
+        t = t[jnp.abs(jnp.mod(t, p.period) / p.period - p.drive_fraction) > 0.01]
+        h = 1e-5
+        _, s_p, sd_p, _ = forcing_at_time(t + h, p)
+        _, s_m, sd_m, _ = forcing_at_time(t - h, p)
+        _, s, sd, sdd = forcing_at_time(t, p)
+        np.testing.assert_allclose((s_p - s_m) / (2 * h), sd, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose((sd_p - sd_m) / (2 * h), sdd, rtol=1e-5, atol=1e-6)
+        # the slide returns to the catch: periodic position and velocity
+        _, s0, v0, _ = forcing_at_time(jnp.array([0.0, p.period - 1e-12]), p)
+        np.testing.assert_allclose(s0[0], s0[1], atol=1e-9)
+        np.testing.assert_allclose(v0[0], v0[1], atol=1e-8)
+
+
+# --- reference problems -------------------------------------------------------------------
+
+
+def test_constant_thrust_reaches_the_analytic_terminal_speed():
+    """m v' = F − k v² from rest: v(t) = v∞ tanh(t √(F k)/m), v∞ = √(F/k)."""
+    p = preset("seed")
+    F, dt, n = 900.0, 1e-2, 6000  # 60 s: tanh(15.2) = 1 - 1e-13
+    f = (jnp.asarray(F), jnp.asarray(0.0), jnp.asarray(0.0))
+
+    def step(y, _):
+        y = rk4_step(y, dt, f, f, f, p, "baseline")
+        return y, y[V]
+
+    _, v = jax.lax.scan(step, jnp.zeros(N_STATE), None, length=n)
+    t = dt * jnp.arange(1, n + 1)
+    v_inf = np.sqrt(F / p.k_drag)
+    exact = v_inf * np.tanh(np.asarray(t) * np.sqrt(F * p.k_drag) / p.m_total)
+    np.testing.assert_allclose(v, exact, rtol=1e-9, atol=1e-10)
+    assert float(v[-1]) == pytest.approx(v_inf, rel=1e-9)
+
+
+def test_energy_closes_on_a_fine_step():
+    p = preset("seed")
+    tr = simulate(p, 20.0, 1e-3, model="baseline")
+    dEk = tr.E_k - tr.E_k[0]
+    closure = jnp.abs(tr.E_in - tr.E_drag - dEk)[-1] / tr.E_in[-1]
+    assert float(closure) < 1e-6
+    mb = simulate(p, 20.0, 1e-3, model="multibody")
+    closure = jnp.abs(mb.E_in - mb.E_drag + mb.E_internal - (mb.E_k - mb.E_k[0]))[-1] / mb.E_in[-1]
+    assert float(closure) < 1e-6
+    assert float(mb.W_dist[-1]) > 0
+
+
+def _order(errors):
+    e = np.asarray(errors)
+    return np.log2(e[:-1] / e[1:])
+
+
+@pytest.mark.parametrize("model", ["baseline", "multibody"])
+def test_transient_rk4_is_fourth_order(model):
+    """Smooth sine² thrust; dt halves and the catch/finish stay on grid nodes (T = 2 s)."""
+    p = preset("seed", thrust_kind="sine")
+    ref = float(simulate(p, 4.0, 1e-4, model=model).v[-1])
+    errs = [abs(float(simulate(p, 4.0, dt, model=model).v[-1]) - ref) for dt in (0.02, 0.01, 0.005)]
+    assert np.all(np.abs(_order(errs) - 4.0) < 0.3), errs
+
+
+def test_listing_stage_convention_loses_order_at_the_slide_jump():
+    """What the seed's forcing evaluation does: first order once the slide term is on."""
+    p = preset("seed", thrust_kind="sine")
+    ref = float(simulate(p, 4.0, 1e-4, stages="inside").v[-1])
+    errs = [
+        abs(float(simulate(p, 4.0, dt, stages="listing").v[-1]) - ref) for dt in (0.02, 0.01, 0.005)
+    ]
+    assert np.all(np.abs(_order(errs) - 1.0) < 0.3), errs
+
+
+@pytest.mark.parametrize("model", ["baseline", "multibody"])
+def test_steady_state_is_fourth_order_for_smooth_thrust(model):
+    p = preset("seed", thrust_kind="sine")
+    ref = float(steady_state(p, n_drive=1024, n_recovery=1024, model=model).v_mean)
+    errs = [
+        abs(float(steady_state(p, n_drive=n, n_recovery=n, model=model).v_mean) / ref - 1)
+        for n in (16, 32, 64)
+    ]
+    assert np.all(np.abs(_order(errs) - 4.0) < 0.35), errs
+
+
+def test_beta_thrust_order_is_limited_by_its_catch_singularity():
+    """Beta(2.5, 3) rises as u^1.5 from the catch, so RK4 converges at order ≈ 2.5, not 4."""
+    p = preset("seed")
+    ref = float(steady_state(p, n_drive=1024, n_recovery=1024).v_mean)
+    errs = [
+        abs(float(steady_state(p, n_drive=n, n_recovery=n).v_mean) / ref - 1) for n in (16, 32, 64)
+    ]
+    assert np.all(np.abs(_order(errs) - 2.5) < 0.3), errs
+    assert errs[0] < 1e-4  # still well inside the 0.1 % the benchmark promises at n = 16
+
+
+def _fourier_pitch(p: Params, t_eval, n=2**16):
+    """Periodic pitch of I θ'' + c θ' + k θ = k_trim (s − s_max/2) by its Fourier series."""
+    t = np.arange(n) * p.period / n
+    s = np.asarray(forcing_at_time(jnp.asarray(t), p)[1])
+    rhs = np.fft.rfft(p.k_trim * (s - 0.5 * p.s_max)) / n
+    w = 2 * np.pi * np.arange(rhs.size) / p.period
+    theta_k = rhs / (p.k_theta - p.Iyy * w**2 + 1j * p.c_theta * w)
+    ph = np.exp(1j * np.outer(np.asarray(t_eval), w))
+    coef = theta_k * np.where(np.arange(rhs.size) == 0, 1.0, 2.0)
+    return np.real(ph @ coef)
+
+
+@pytest.mark.parametrize("name", ["seed", "8+"])
+def test_pitch_matches_the_analytic_periodic_oscillator(name):
+    p = preset(name)
+    st = steady_state(p, n_drive=128, n_recovery=128)
+    exact = _fourier_pitch(p, st.t)
+    amp = np.max(np.abs(exact))
+    np.testing.assert_allclose(np.asarray(st.theta), exact, atol=1e-6 * amp)
+
+
+@pytest.mark.parametrize("model", ["baseline", "multibody"])
+@pytest.mark.parametrize("method", ["riccati", "shooting"])
+def test_steady_state_is_periodic(model, method):
+    for name in ("seed", "8+"):
+        st = steady_state(preset(name), model=model, method=method)
+        assert float(st.residual) < 1e-9
+        assert bool(st.valid)
+        # a full stroke: input work is paid out as drag and slide work, ΔE_k = 0
+        bal = st.E_in[-1] - st.E_drag[-1] + st.E_internal[-1]
+        assert abs(float(bal / st.E_in[-1])) < 1e-6
+
+
+def test_riccati_and_shooting_agree():
+    for name in ("seed", "8+"):
+        a = steady_state(preset(name), method="riccati")
+        b = steady_state(preset(name), method="shooting")
+        # two RK4 discretisations of one orbit (linearised vs nonlinear stages): O(h⁴) apart
+        np.testing.assert_allclose(a.v, b.v, rtol=1e-7)
+        np.testing.assert_allclose(a.W_dist[-1], b.W_dist[-1], rtol=1e-6)
+
+
+def test_long_transient_settles_onto_the_steady_orbit():
+    p = preset("seed", thrust_kind="sine")  # smooth: both discretisations are accurate
+    tr = simulate(p, 60.0, 1e-3)  # 30 strokes; the orbit attracts by ≈ 0.4 per stroke
+    st = steady_state(p, n_drive=256, n_recovery=256)
+    assert float(tr.v[-1]) == pytest.approx(float(st.v[0]), rel=1e-6)
+    assert float(tr.theta[-1]) == pytest.approx(float(st.theta[0]), rel=1e-5)
+    last = slice(-2001, None)
+    v_mean = float(jnp.mean(tr.v[last][:-1]))
+    assert v_mean == pytest.approx(float(st.v_mean), rel=1e-5)
+
+
+# --- differentiation and batching ---------------------------------------------------------
+
+
+def _features(st):
+    return jnp.stack(
+        [st.v_mean, st.W_dist[-1], jnp.sqrt(jnp.mean(st.omega[:-1] ** 2)), jnp.min(st.a)]
+    )
+
+
+@pytest.mark.parametrize("method", ["riccati", "shooting"])
+@pytest.mark.parametrize(
+    "name, x0",
+    [
+        ("alpha", 2.5),
+        ("beta", 0.15),
+        ("recovery_blend", 0.4),
+        ("drive_fraction", 0.45),
+        ("F_peak", 3000.0),
+        ("k_drag", 40.0),
+    ],
+)
+def test_steady_state_gradients_match_finite_differences(name, x0, method):
+    base = preset("seed", recovery_shape="blend")
+
+    def f(x):
+        return _features(steady_state(replace(base, **{name: x}), method=method))
+
+    jac = jax.jacfwd(f)(x0) if method == "shooting" else jax.jacrev(f)(x0)
+    h = 1e-5 * max(abs(x0), 1.0)
+    fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
+    np.testing.assert_allclose(jac, fd, rtol=2e-5, atol=1e-9 * float(jnp.max(jnp.abs(fd))))
+
+
+def test_vmap_equals_a_python_loop():
+    base = preset("8+")
+    alphas = jnp.array([0.0, 50.0, 200.0, 800.0])
+    blends = jnp.array([0.0, 0.3, 0.6, 1.0])
+
+    def one(a, b):
+        return _features(steady_state(replace(base, alpha=a, recovery_blend=b)))
+
+    batched = jax.vmap(one)(alphas, blends)
+    looped = jnp.stack([one(a, b) for a, b in zip(alphas, blends, strict=True)])
+    np.testing.assert_allclose(batched, looped, rtol=1e-12)
+
+
+def test_vmap_over_a_batched_params_pytree():
+    p = Params(
+        alpha=np.array([1.0, 2.0]), recovery_blend=np.array([0.0, 1.0]), recovery_shape="blend"
+    )
+    axes = jax.tree.map(lambda x: 0 if np.ndim(x) else None, p)
+    v = jax.vmap(lambda q: steady_state(q).v_mean, in_axes=(axes,))(p)
+    for i in range(2):
+        q = Params(
+            alpha=float(p.alpha[i]),
+            recovery_blend=float(p.recovery_blend[i]),
+            recovery_shape="blend",
+        )
+        assert float(v[i]) == pytest.approx(float(steady_state(q).v_mean), rel=1e-12)
+
+
+# --- the seed's claims, as property tests -------------------------------------------------
+
+
+def test_mean_speed_falls_with_drag():
+    p = preset("seed")
+    kd = jnp.linspace(20.0, 80.0, 13)
+    v = jax.vmap(lambda k: steady_state(replace(p, k_drag=k), model="baseline").v_mean)(kd)
+    assert np.all(np.diff(np.asarray(v)) < 0)
+    # quadratic drag: v ∝ k_d^(-1/2) to within the fluctuation correction
+    slope = np.polyfit(np.log(np.asarray(kd)), np.log(np.asarray(v)), 1)[0]
+    assert slope == pytest.approx(-0.5, abs=0.02)
+
+
+def test_mean_speed_rises_with_rate_at_fixed_impulse():
+    p = preset("seed", thrust_norm="impulse", impulse=1500.0)
+    rates = jnp.linspace(20.0, 40.0, 11)
+    st = jax.vmap(lambda r: steady_state(replace(p, stroke_rate_spm=r), model="baseline"))(rates)
+    assert np.all(np.diff(np.asarray(st.v_mean)) > 0)
+    # What the model does with the oscillation (the paper says it "can" shrink): at fixed
+    # impulse and drive fraction the speed range stays within ±1 % over 20–40 spm.
+    rng = np.asarray(jnp.max(st.v, axis=1) - jnp.min(st.v, axis=1))
+    assert np.ptp(rng) / rng.mean() < 0.02
+
+
+def test_mass_changes_the_transient_more_than_the_steady_speed():
+    p = preset("seed")
+    light, heavy = replace(p, m_hull=200.0, m_crew=400.0), replace(p, m_hull=300.0, m_crew=600.0)
+    v_l = float(steady_state(light, model="baseline").v_mean)
+    v_h = float(steady_state(heavy, model="baseline").v_mean)
+    assert abs(v_h / v_l - 1) < 0.01  # +50 % mass: < 1 % steady speed
+
+    def rise_time(q):
+        tr = simulate(q, 20.0, 2e-3, model="baseline")
+        vbar = float(steady_state(q, model="baseline").v_mean)
+        return float(tr.t[np.argmax(np.asarray(tr.v) > 0.9 * vbar)])
+
+    assert rise_time(heavy) > 1.3 * rise_time(light)
+
+
+def test_smoothness_sweep_does_what_the_model_does():
+    """The paper says a smoother recovery lowers pitch-rate RMS and disturbance cost. In its own
+    model the quintic recovery has a *higher* peak slide acceleration than the cosine
+    (10/√3 vs π²/2 in units of s_max / T_r²), so jerk rises and pitch activity barely moves."""
+    from rowbayes.report import figure_params, smoothness_sweep
+
+    sw = smoothness_sweep(figure_params("seed", "multibody"), [0.0, 1.0])
+    assert sw["jerk_rms"][1] > 1.5 * sw["jerk_rms"][0]
+    assert abs(sw["omega_rms"][1] / sw["omega_rms"][0] - 1) < 0.01
+    assert abs(sw["disturbance_per_m"][1] / sw["disturbance_per_m"][0] - 1) < 0.02
+    assert sw["theta_rms"][1] > sw["theta_rms"][0]
+
+
+def test_fields_cover_the_listing():
+    names = {f.name for f in dataclasses.fields(Params)}
+    assert set(PARAM_RANGES) <= names
