@@ -50,7 +50,10 @@ class Stroke(eqx.Module):
     Attributes
     ----------
     t [s], phase (t / T) [-], x [m], v [m/s], a [m/s²], theta [rad], omega [rad/s],
-    omega_dot [rad/s²], s [m], s_dot [m/s], s_ddot [m/s²], F_thrust [N], F_drag [N] : nodes.
+    omega_dot [rad/s²], s [m], s_dot [m/s], s_ddot [m/s²], F_thrust [N], F_drag [N] : nodes,
+    each the limit from after the node (the listing's convention: the finish belongs to the
+    recovery). ``a_left`` is the surge acceleration's limit from before the node; it differs
+    from ``a`` only where thrust or slide acceleration jumps (catch, finish).
     E_in, E_drag, E_internal, W_dist [J] : integrals from the catch (eqs. 6, 7, 18), at nodes;
     the last node holds the per-stroke total.
     period [s], drive_fraction [-], n_drive : stroke timing.
@@ -63,6 +66,7 @@ class Stroke(eqx.Module):
     x: jax.Array
     v: jax.Array
     a: jax.Array
+    a_left: jax.Array
     theta: jax.Array
     omega: jax.Array
     omega_dot: jax.Array
@@ -430,11 +434,17 @@ def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method
     aug_n = close(aug[:, 0])
     v = v_nodes
     drag = p.k_drag * aug_n * v * jnp.abs(v)
+    # One-sided limits from before each node (the end stage of the previous step): thrust and
+    # slide acceleration may jump at catch and finish, and so may the surge acceleration.
+    f_end = jnp.concatenate([f[2][-1:], f[2]])  # node k <- end of step k - 1 (periodic at 0)
+    F_left, sdd_left = f_end[:, 0], f_end[:, 3]
     if model == "baseline":
         a = (F_n - drag) / p.m_total
+        a_left = (F_left - drag) / p.m_total
         omega_dot = jnp.zeros_like(v)
     else:
         a = (F_n - drag - p.m_crew * s_ddot) / p.m_total
+        a_left = (F_left - drag - p.m_crew * sdd_left) / p.m_total
         omega_dot = (p.k_trim * (s - 0.5 * p.s_max) - p.k_theta * theta - p.c_theta * omega) / p.Iyy
     t = jnp.cumsum(jnp.concatenate([jnp.zeros(1), h]))
     residual = jnp.maximum(
@@ -445,6 +455,7 @@ def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method
         phase=t / T,
         v=v,
         a=a,
+        a_left=a_left,
         theta=theta,
         omega=omega,
         omega_dot=omega_dot,

@@ -1,0 +1,234 @@
+"""Per-stroke features in JAX: one implementation for measured and simulated strokes.
+
+A stroke is its curves on the StrokeSet phase grid (``n_drive`` drive points from the catch,
+then the recovery points, see :func:`rowbayes.strokes.phase_grid`) plus its period T and drive
+fraction δ. Measured strokes come from :mod:`rowbayes.strokes`; simulated ones from
+:func:`simulated_curves`, which turns a steady-state :class:`~rowbayes.sim.Stroke` into what an
+ideal hull IMU pipeline would measure. Both then go through :func:`stroke_features`.
+
+Time weights: drive steps last δT/n_drive seconds and recovery steps (1 − δ)T/n_recovery, so
+every mean and integral below is a time mean or integral (trapezoid rule, periodic across the
+catch).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "FEATURES",
+    "FEATURE_UNITS",
+    "stroke_features",
+    "features_table",
+    "simulated_curves",
+    "disturbance_index",
+    "DRI_WEIGHTS",
+]
+
+#: Feature names, in column order, with units.
+FEATURE_UNITS = {
+    "recovery_pitch_rate_rms": "rad/s",
+    "recovery_pitch_rms": "rad",
+    "recovery_pitch_p2p": "rad",
+    "check_area": "m/s",
+    "acc_rms": "m/s^2",
+    "jerk_rms": "m/s^3",
+    "pitch_rate_hf_energy": "-",
+    "recovery_speed_loss": "m/s",
+    "drive_fraction": "-",
+    "stroke_rate_spm": "1/min",
+}
+FEATURES = tuple(FEATURE_UNITS)
+
+#: Weights of the seed's disturbance index over z-scored components (listing E.2).
+DRI_WEIGHTS = {
+    "recovery_pitch_rate_rms": 0.35,
+    "recovery_pitch_rms": 0.35,
+    "pitch_rate_hf_energy": 0.15,
+    "recovery_speed_loss": 0.15,
+}
+
+HF_BAND_HZ = (2.5, 10.0)  # the listing's "high-frequency" band
+JERK_BAND_HZ = 5.0  # jerk of the stroke-scale surge acceleration: below sensor vibration
+_N_HARMONICS = 40  # stroke harmonics evaluated: 10 Hz at strokes up to 4 s (15 spm)
+
+
+def _weights(period, drive_fraction, n_drive: int, n_phase: int):
+    n_rec = n_phase - n_drive
+    return jnp.concatenate(
+        [
+            jnp.full(n_drive, drive_fraction * period / n_drive),
+            jnp.full(n_rec, (1.0 - drive_fraction) * period / n_rec),
+        ]
+    )
+
+
+def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str, jax.Array]:
+    """Features of one stroke.
+
+    Parameters
+    ----------
+    curves : array [phase, 3]
+        Surge acceleration [m/s²] (forward positive, gravity removed), pitch [rad] and pitch rate
+        [rad/s] (bow-up positive) on the StrokeSet phase grid.
+    period : float
+        Stroke period T [s].
+    drive_fraction : float
+        δ = drive time / T [-].
+    n_drive : int
+        Number of drive points on the phase axis.
+
+    Returns
+    -------
+    dict of scalars, keys :data:`FEATURES` (units in :data:`FEATURE_UNITS`):
+
+    - ``recovery_pitch_rate_rms``: RMS of θ̇ over the recovery (targets β θ̇², eq. 16).
+    - ``recovery_pitch_rms``, ``recovery_pitch_p2p``: RMS about the stroke-mean pitch and
+      peak-to-peak of θ over the recovery (targets α θ²). The stroke mean is removed because an
+      IMU's absolute pitch carries its mounting and trim offset.
+    - ``check_area``: −∫_recovery min(a, 0) dt, the negative surge impulse of the recovery.
+
+    All integrals use the trapezoid rule (second order on the non-uniform grid): recovery
+    windows run from the finish to the next catch (the stroke's first point, periodically);
+    stroke-wide means and the harmonic transform are periodic.
+    - ``acc_rms``: time RMS of surge acceleration over the stroke.
+    - ``jerk_rms``: RMS of the time derivative of surge acceleration band-limited to 5 Hz
+      (stroke harmonics, Parseval). The model's acceleration jumps at catch and finish, so an
+      unlimited jerk grows without bound with resolution; below 5 Hz it converges with the
+      phase grid and ignores hull vibration in measured data.
+    - ``pitch_rate_hf_energy``: fraction of the pitch-rate power (stroke harmonics) in
+      2.5–10 Hz, the listing's band.
+    - ``recovery_speed_loss``: Δv_rec, speed at the finish minus the lowest speed of the
+      recovery, with speed the drift-free (trapezoid) integral of surge acceleration, the
+      stroke-mean acceleration removed, as a steady stroke has none.
+    - ``drive_fraction``, ``stroke_rate_spm``: the stroke's timing.
+    """
+    n_phase = curves.shape[0]
+    acc, pitch, rate = curves[:, 0], curves[:, 1], curves[:, 2]
+    w = _weights(period, drive_fraction, n_drive, n_phase)  # step i: point i to point i + 1
+    wn = 0.5 * (w + jnp.roll(w, 1))  # periodic trapezoid weight of each point
+    rec = jnp.arange(n_phase) >= n_drive
+    w_rec = jnp.where(rec, w, 0.0)
+    t_rec = jnp.sum(w_rec)
+
+    def tmean(x, weights, total):
+        return jnp.sum(weights * x) / total
+
+    def rec_integral(x):  # trapezoid over the recovery, finish to the next catch (x[0])
+        return jnp.sum(w_rec * 0.5 * (x + jnp.roll(x, -1)))
+
+    pitch_c = pitch - tmean(pitch, wn, period)
+    rec_rate_rms = jnp.sqrt(rec_integral(rate**2) / t_rec)
+    rec_pitch_rms = jnp.sqrt(rec_integral(pitch_c**2) / t_rec)
+    pitch_rec = jnp.where(rec | (jnp.arange(n_phase) == 0), pitch, jnp.nan)
+    rec_p2p = jnp.nanmax(pitch_rec) - jnp.nanmin(pitch_rec)
+    check = -rec_integral(jnp.minimum(acc, 0.0))
+    acc_rms = jnp.sqrt(tmean(acc**2, wn, period))
+
+    # Spectra on the stroke harmonics f_k = k / T (a DFT on the non-uniform phase grid), up to
+    # 10 Hz or the grid's Nyquist frequency, whichever is lower.
+    t = jnp.cumsum(w) - w
+    f = jnp.arange(1, _N_HARMONICS + 1) / period
+    f_nyq = jnp.minimum(
+        0.5 * n_drive / (drive_fraction * period),
+        0.5 * (n_phase - n_drive) / ((1.0 - drive_fraction) * period),
+    )
+    usable = f <= jnp.minimum(f_nyq, HF_BAND_HZ[1])
+    cos = jnp.cos(2.0 * jnp.pi * f[:, None] * t[None, :])
+    sin = jnp.sin(2.0 * jnp.pi * f[:, None] * t[None, :])
+
+    def power(x):  # |∫ x e^{-iωt} dt|² per harmonic
+        wx = (wn * (x - tmean(x, wn, period)))[None, :]
+        return jnp.sum(wx * cos, axis=1) ** 2 + jnp.sum(wx * sin, axis=1) ** 2
+
+    # Jerk from the band-limited acceleration (Parseval): the model's slide acceleration jumps
+    # at catch and finish, so a pointwise derivative would grow without bound with resolution.
+    jerk_band = f <= jnp.minimum(f_nyq, JERK_BAND_HZ)
+    jerk_ms = 2.0 * jnp.sum(jnp.where(jerk_band, (2.0 * jnp.pi * f) ** 2 * power(acc), 0.0))
+    jerk_rms = jnp.sqrt(jerk_ms) / period
+    p_rate = power(rate)
+    hf = usable & (f >= HF_BAND_HZ[0])
+    hf_energy = jnp.sum(jnp.where(hf, p_rate, 0.0)) / jnp.sum(jnp.where(usable, p_rate, 0.0))
+
+    # drift-free speed change within the stroke (trapezoid rule, periodic across the catch)
+    a0 = acc - tmean(acc, wn, period)
+    v_rel = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (a0 + jnp.roll(a0, -1)) * w)])[:-1]
+    # the recovery ends at the next catch, where v_rel returns to v_rel[0] = 0
+    speed_loss = v_rel[n_drive] - jnp.minimum(jnp.min(jnp.where(rec, v_rel, jnp.inf)), 0.0)
+
+    return {
+        "recovery_pitch_rate_rms": rec_rate_rms,
+        "recovery_pitch_rms": rec_pitch_rms,
+        "recovery_pitch_p2p": rec_p2p,
+        "check_area": check,
+        "acc_rms": acc_rms,
+        "jerk_rms": jerk_rms,
+        "pitch_rate_hf_energy": hf_energy,
+        "recovery_speed_loss": speed_loss,
+        "drive_fraction": jnp.asarray(drive_fraction, dtype=acc.dtype),
+        "stroke_rate_spm": 60.0 / period,
+    }
+
+
+@partial(jax.jit, static_argnames=("n_drive",))
+def _batched(curves, period, drive_fraction, n_drive: int):
+    return jax.vmap(partial(stroke_features, n_drive=n_drive))(curves, period, drive_fraction)
+
+
+def features_table(strokes) -> dict[str, np.ndarray]:
+    """Features of every stroke of a :class:`~rowbayes.strokes.StrokeSet` (columns of arrays).
+
+    Channels missing from the recording are NaN in the curves and give NaN features (masked
+    downstream, never zero-filled).
+    """
+    from .strokes import CHANNELS
+
+    if tuple(strokes.channels) != CHANNELS:
+        raise ValueError(f"StrokeSet channels {strokes.channels} must be {CHANNELS}")
+    if strokes.n_strokes == 0:
+        return {name: np.zeros(0) for name in FEATURES}
+    out = _batched(
+        jnp.asarray(strokes.curves, dtype=float),
+        jnp.asarray(strokes.period, dtype=float),
+        jnp.asarray(strokes.drive_fraction, dtype=float),
+        strokes.n_drive,
+    )
+    return {name: np.asarray(out[name]) for name in FEATURES}
+
+
+def simulated_curves(stroke, p):
+    """A steady-state stroke as an ideal hull-IMU pipeline measures it: [phase, 3] curves.
+
+    Surge acceleration is the sensor's kinematic acceleration along the hull's forward axis,
+    a cos θ − z θ̈ − x θ̇² (the accelerometer's specific force with gravity removed in hull
+    axes), so the lever arm of an IMU mounted off the pitch axis is seen as it is on water.
+    Where the acceleration jumps (catch, finish) the curve takes the mean of its two one-sided
+    limits, as a band-limited sensor sampling the jump does. The last node (the next catch) is
+    dropped: the StrokeSet grid is half-open.
+    """
+    th, om, om_dot = stroke.theta[:-1], stroke.omega[:-1], stroke.omega_dot[:-1]
+    # At a jump (catch, finish) a band-limited sensor passes through the mean of both sides.
+    a = 0.5 * (stroke.a[:-1] + stroke.a_left[:-1])
+    acc = a * jnp.cos(th) - p.imu_z * om_dot - p.imu_x * om**2
+    return jnp.stack([acc, th, om], axis=-1)
+
+
+def disturbance_index(table: dict[str, np.ndarray]) -> np.ndarray:
+    """The seed's per-stroke disturbance index, eq. (21) with the listing's z-scoring.
+
+    R = Σ w_i z_i over recovery pitch-rate RMS, recovery pitch RMS, pitch-rate HF energy and
+    recovery speed loss, each z-scored over **all strokes passed** (weights
+    :data:`DRI_WEIGHTS`). Pass a whole cohort: z-scoring within one athlete's strokes makes
+    every athlete's mean index zero (what the listing's per-athlete ranking does). A point
+    index, kept for comparison with the posterior rank probabilities.
+    """
+    total = 0.0
+    for name, weight in DRI_WEIGHTS.items():
+        x = np.asarray(table[name], dtype=float)
+        sd = np.nanstd(x)
+        total = total + weight * (x - np.nanmean(x)) / (sd if sd > 0 else 1.0)
+    return np.asarray(total)

@@ -1,0 +1,144 @@
+"""Per-stroke features: reference values on constructed curves, simulated strokes, gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rowbayes.features import (
+    FEATURES,
+    disturbance_index,
+    features_table,
+    simulated_curves,
+    stroke_features,
+)
+from rowbayes.sim import preset, replace, steady_state
+from rowbayes.strokes import StrokeSet
+
+ND, NR = 32, 32
+
+
+def _grid(T, d):
+    """Times of the phase-grid points and a uniform-weights check (d = ND / (ND + NR))."""
+    u = np.arange(ND) / ND
+    ur = np.arange(NR) / NR
+    return np.concatenate([u * d * T, d * T + ur * (1 - d) * T])
+
+
+def _feats(acc, pitch, rate, T=2.0, d=0.5):
+    curves = jnp.stack([jnp.asarray(acc), jnp.asarray(pitch), jnp.asarray(rate)], axis=-1)
+    return {k: float(v) for k, v in stroke_features(curves, T, d, n_drive=ND).items()}
+
+
+def test_rms_and_spectrum_of_known_waves():
+    T = 2.0
+    t = _grid(T, 0.5)  # uniform in time when δ = ND / (ND + NR)
+    A = 3.0
+    f1, f2 = 1 / T, 3.0  # 3 Hz is harmonic 6 of a 2 s stroke, inside the 2.5–10 Hz band
+    rate = np.sin(2 * np.pi * f1 * t) + 0.5 * np.sin(2 * np.pi * f2 * t)
+    acc = A * np.cos(2 * np.pi * 2 * t / T) + 0.2 * np.sin(2 * np.pi * 12.0 * t)
+    f = _feats(acc, np.zeros_like(t), rate, T=T)
+    assert f["acc_rms"] == pytest.approx(np.sqrt(A**2 / 2 + 0.02), rel=1e-12)
+    assert f["pitch_rate_hf_energy"] == pytest.approx(0.25 / 1.25, rel=1e-10)
+    assert f["stroke_rate_spm"] == pytest.approx(30.0)
+    # jerk of the 5 Hz band-limited acceleration: A ω / √2; the 12 Hz part is outside
+    assert f["jerk_rms"] == pytest.approx(A * 2 * np.pi * 2 / T / np.sqrt(2), rel=1e-10)
+
+
+def test_recovery_windows_against_exact_integrals():
+    """Smooth waves on a non-uniform grid (δ = 0.4): trapezoid sums over the recovery match the
+    exact integrals to O(h²): h = 1.2 s / 32, h² ω² / 12 ≈ 1.2e-3 relative for ω = π rad/s."""
+    from scipy.integrate import quad
+
+    T, d = 2.0, 0.4
+    t = _grid(T, d)
+    om = 2 * np.pi / T
+    f = _feats(np.cos(om * t), 0.01 * np.sin(om * t), np.sin(om * t), T=T, d=d)
+    t0 = d * T
+    rec = (t0, T)
+    exact_rms = np.sqrt(quad(lambda x: np.sin(om * x) ** 2, *rec)[0] / (T - t0))
+    assert f["recovery_pitch_rate_rms"] == pytest.approx(exact_rms, rel=3e-3)
+    exact_check = -quad(lambda x: min(np.cos(om * x), 0.0), *rec, points=[0.75 * T])[0]
+    assert f["check_area"] == pytest.approx(exact_check, rel=3e-3)
+    xs = np.linspace(*rec, 100001)
+    assert f["recovery_pitch_p2p"] == pytest.approx(np.ptp(0.01 * np.sin(om * xs)), rel=3e-3)
+    v = np.sin(om * xs) / om  # speed from the zero-mean acceleration cos(ω t)
+    assert f["recovery_speed_loss"] == pytest.approx(v[0] - v.min(), rel=3e-3)
+    assert f["drive_fraction"] == pytest.approx(d)
+
+
+def test_missing_channels_give_nan_not_zero():
+    t = _grid(2.0, 0.5)
+    f = _feats(np.sin(t), np.full_like(t, np.nan), np.full_like(t, np.nan))
+    assert np.isnan(f["recovery_pitch_rms"]) and np.isnan(f["recovery_pitch_rate_rms"])
+    assert np.isfinite(f["check_area"]) and np.isfinite(f["acc_rms"])
+
+
+def _sim_features(p):
+    st = steady_state(p, n_drive=ND, n_recovery=NR)
+    return st, stroke_features(simulated_curves(st, p), st.period, st.drive_fraction, n_drive=ND)
+
+
+@pytest.mark.parametrize("name", ["seed", "8+"])
+def test_simulated_features_match_the_simulators_own_series(name):
+    p = preset(name)
+    st, f = _sim_features(p)
+    om = np.asarray(st.omega[ND:])  # recovery nodes and the next catch: uniform steps
+    rate_rms = np.sqrt(np.mean(0.5 * (om[1:] ** 2 + om[:-1] ** 2)))
+    assert float(f["recovery_pitch_rate_rms"]) == pytest.approx(rate_rms, rel=1e-12)
+    assert float(f["stroke_rate_spm"]) == pytest.approx(p.stroke_rate_spm)
+    if name == "8+":  # small pitch: the sensor's surge speed is v − z θ̇ to O(θ²) ≈ 1e-4
+        v_sensor = np.asarray(st.v) - p.imu_z * np.asarray(st.omega)
+        loss = v_sensor[ND] - v_sensor[ND:].min()
+        # trapezoid integral of the sampled acceleration vs the simulator's RK4 speed: O(h²)
+        assert float(f["recovery_speed_loss"]) == pytest.approx(loss, rel=2e-3)
+
+
+@pytest.mark.parametrize("name", ["seed", "8+"])
+def test_simulated_features_converge_with_the_phase_grid(name):
+    """The features are properties of the stroke, not of its sampling: 32 points per phase
+    against 256 agree to 1 % (check area, whose integrand min(a, 0) has kinks, is slowest)."""
+    p = preset(name)
+    coarse = _sim_features(p)[1]
+    st = steady_state(p, n_drive=256, n_recovery=256)
+    fine = stroke_features(simulated_curves(st, p), st.period, st.drive_fraction, n_drive=256)
+    for k in FEATURES:
+        # the HF energy is a fraction ≈ 3e-5 here: compare it on an absolute scale
+        assert float(coarse[k]) == pytest.approx(float(fine[k]), rel=0.01, abs=2e-5), k
+
+
+def test_features_are_differentiable_in_the_technique_parameters():
+    base = preset("8+")
+
+    def f(b):
+        _, out = _sim_features(replace(base, recovery_blend=b))
+        return jnp.stack([out[k] for k in ("check_area", "recovery_pitch_rate_rms", "jerk_rms")])
+
+    jac = jax.jacrev(f)(0.3)
+    fd = (f(0.3 + 1e-5) - f(0.3 - 1e-5)) / 2e-5
+    np.testing.assert_allclose(jac, fd, rtol=1e-4)
+    assert np.all(np.asarray(jac) != 0)  # the blend moves every one of them
+
+
+def _strokeset(n, rng):
+    curves = rng.normal(size=(n, ND + NR, 3))
+    return StrokeSet(
+        curves=curves,
+        n_drive=ND,
+        t_start=np.arange(n) * 2.0,
+        period=np.full(n, 2.0),
+        drive_fraction=np.full(n, 0.45),
+        quality=np.zeros(n, dtype=int),
+    )
+
+
+def test_features_table_and_disturbance_index():
+    rng = np.random.default_rng(0)
+    tab = features_table(_strokeset(40, rng))
+    assert set(tab) == set(FEATURES) and all(v.shape == (40,) for v in tab.values())
+    dri = disturbance_index(tab)
+    assert dri.shape == (40,) and abs(dri.mean()) < 1e-12
+    # the listing's pitfall: z-scored within one athlete, every athlete's mean is zero
+    assert abs(disturbance_index({k: v[:20] for k, v in tab.items()}).mean()) < 1e-12
+    empty = features_table(_strokeset(0, rng))
+    assert all(v.shape == (0,) for v in empty.values())
