@@ -191,9 +191,13 @@ def measure_peer_eight(cfg: Config) -> str:
     st = rs.steady_state(p)
     v = np.asarray(st.v)
     v_mean = float(st.v_mean)
-    watts = float(st.power) / 8.0
-
-    res = peer.eight_at(rate, watts)
+    # Compare at the same power dissipated by hull drag (per rower): ours is E_drag / T; the
+    # peer reports the handle power and eff = drag work / total work, so solve P · eff(P) = ours.
+    drag_watts = float(st.E_drag[-1] / st.period) / 8.0
+    watts = drag_watts
+    for _ in range(4):  # fixed point; eff varies slowly with power
+        res = peer.eight_at(rate, watts)
+        watts = drag_watts / res["efficiency"]
     # The peer's cost of one simulated stroke: one energybalance call at the solved force.
     cr, rg = peer.make_eight(rate)
 
@@ -205,8 +209,9 @@ def measure_peer_eight(cfg: Config) -> str:
     peer_stroke()
     peer_t = time_call(peer_stroke, cfg)
     return (
-        f"8+ at {rate:g} spm, {watts:.0f} W/rower (rowbayes propulsive F*v; peer's own power "
-        f"basis incl. blade slip): mean speed rowbayes {v_mean:.3f} m/s "
+        f"8+ at {rate:g} spm, equal hull-drag power {drag_watts:.0f} W/rower (peer handle "
+        f"power {res['power_w_per_rower']:.0f} W, eff {res['efficiency']:.3f}): "
+        f"mean speed rowbayes {v_mean:.3f} m/s "
         f"(range {v.min():.2f}-{v.max():.2f}), rowingphysics {res['v_mean']:.3f} m/s "
         f"(range {res['v_min']:.2f}-{res['v_max']:.2f}, converged {res['converged']}); "
         f"wall per stroke rowbayes {ours_t.best * 1e3:.2f} ms (one periodic steady stroke), "

@@ -77,8 +77,9 @@ PRESET_SOURCES = MappingProxyType(
             "drive_fraction": "drive ≈ 0.85 s at 36 spm, −15 ms per spm (BioRow) → 0.82 s at "
             "38 spm = 0.52 of the 1.58 s cycle",
             "F_peak": "set so the mean speed is 6.15 m/s at 38 spm (2 km in 5:25; published 8+ "
-            "winners 6.21–6.28 m/s); this is ≈ 334 W propulsive per rower, ≈ 540 W at the handle "
-            "with Atkinson's 0.615 efficiency (his eight: 525 W)",
+            "winners 6.21–6.28 m/s); 334 W thrust power + 51 W slide work = 385 W of hull drag "
+            "per rower, which rowingphysics reaches from 524 W at the handle (Atkinson's eight: "
+            "525 W per rower)",
             "sine_gamma": "not used by the beta shape; listing default",
             "beta_a": "listing default drive shape (mid-drive peak)",
             "beta_b": "listing default drive shape",
