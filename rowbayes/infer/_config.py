@@ -1,0 +1,278 @@
+"""Model configs: ``models/*.toml`` -> a validated, typed :class:`ModelSpec`."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+from .._errors import InputError
+from ..features import FEATURES
+from ..sim import PRESETS, preset
+
+__all__ = ["ModelSpec", "ParamSpec", "Normal", "load_model_spec", "parse_model_spec", "PARAMETERS"]
+
+#: Parameters a model may infer: natural-scale transform and the Params field it sets.
+#: ``thrust_scale`` multiplies the preset's F_peak (a nuisance: the athlete's force level).
+PARAMETERS = MappingProxyType(
+    {
+        "alpha": ("log", "alpha"),
+        "beta": ("log", "beta"),
+        "recovery_blend": ("logit", "recovery_blend"),
+        "drive_fraction": ("logit", "drive_fraction"),
+        "thrust_scale": ("log", "F_peak"),
+    }
+)
+LEVELS = ("athlete", "pooled", "fixed")
+#: Observable per-stroke quantities: the stroke features plus GPS speed (mean speed [m/s]).
+OBSERVABLES = (*FEATURES, "gps_speed")
+
+
+@dataclass(frozen=True)
+class Normal:
+    """A normal prior on the transformed (log / logit) scale."""
+
+    loc: float
+    scale: float
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """How one parameter is treated.
+
+    ``athlete``: per-athlete values, transformed value = loc + scale · z with hyperpriors
+    ``loc ~ Normal``, ``scale ~ HalfNormal(scale_prior)`` and z ~ N(0, 1) (non-centred);
+    ``pooled``: one value for all athletes with a Normal prior on the transformed scale;
+    ``fixed``: ``value`` on the natural scale.
+    """
+
+    name: str
+    level: str
+    transform: str
+    loc: Normal | None = None
+    scale_prior: float | None = None
+    value: float | None = None
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A validated model config (see ``models/*.toml``)."""
+
+    name: str
+    preset: str
+    overrides: dict = field(default_factory=dict)
+    parameters: tuple[ParamSpec, ...] = ()
+    features: tuple[str, ...] = ()
+    likelihood: str = "student_t"
+    nu: float = 5.0
+    noise_prior: float = 1.0
+    n_drive: int = 16
+    n_recovery: int = 16
+    rate_bin_spm: float = 2.0
+    source: str = ""
+
+    def param(self, name: str) -> ParamSpec:
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def inferred(self) -> tuple[ParamSpec, ...]:
+        return tuple(p for p in self.parameters if p.level != "fixed")
+
+    def base_params(self):
+        return preset(self.preset, **self.overrides)
+
+    def as_dict(self) -> dict:
+        """Plain data (for the posterior file's attributes)."""
+        return {
+            "name": self.name,
+            "preset": self.preset,
+            "overrides": dict(self.overrides),
+            "parameters": {
+                p.name: {
+                    k: v
+                    for k, v in (
+                        ("level", p.level),
+                        ("transform", p.transform),
+                        ("loc", None if p.loc is None else [p.loc.loc, p.loc.scale]),
+                        ("scale_prior", p.scale_prior),
+                        ("value", p.value),
+                    )
+                    if v is not None
+                }
+                for p in self.parameters
+            },
+            "features": list(self.features),
+            "likelihood": {
+                "family": self.likelihood,
+                "nu": self.nu,
+                "noise_prior": self.noise_prior,
+            },
+            "simulator": {"n_drive": self.n_drive, "n_recovery": self.n_recovery},
+            "data": {"rate_bin_spm": self.rate_bin_spm},
+        }
+
+
+def _err(source, key, problem, fix=None):
+    return InputError(problem, path=source or None, column=key, fix=fix)
+
+
+def _table(d, key, source) -> dict:
+    v = d.get(key, {})
+    if not isinstance(v, dict):
+        raise _err(source, key, "must be a table", f"write [{key}] ... in the TOML file")
+    return v
+
+
+def _unknown(d: dict, allowed, prefix, source):
+    for k in d:
+        if k not in allowed:
+            raise _err(
+                source,
+                f"{prefix}{k}",
+                "unknown key",
+                f"allowed here: {', '.join(sorted(allowed))}",
+            )
+
+
+def _number(d, key, prefix, source, *, positive=False, default=None):
+    if key not in d:
+        if default is None:
+            raise _err(source, f"{prefix}{key}", "missing", "give a number")
+        return default
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise _err(source, f"{prefix}{key}", f"{v!r} is not a number")
+    if positive and not v > 0:
+        raise _err(source, f"{prefix}{key}", f"{v!r} must be positive")
+    return float(v)
+
+
+def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
+    """Validate a config dict (the parsed TOML); errors name the offending key."""
+    _unknown(d, {"model", "simulator", "likelihood", "data", "parameters"}, "", source)
+    m = _table(d, "model", source)
+    _unknown(m, {"name", "preset", "overrides"}, "model.", source)
+    name = m.get("name", Path(source).stem if source else "model")
+    pre = m.get("preset")
+    if pre not in PRESETS:
+        raise _err(source, "model.preset", f"{pre!r} is not a preset", f"use {', '.join(PRESETS)}")
+    overrides = dict(_table(m, "overrides", source))
+    try:
+        preset(pre, **overrides)
+    except ValueError as err:
+        raise _err(source, "model.overrides", str(err)) from None
+
+    sim = _table(d, "simulator", source)
+    _unknown(sim, {"n_drive", "n_recovery"}, "simulator.", source)
+    n_drive = int(_number(sim, "n_drive", "simulator.", source, positive=True, default=16))
+    n_recovery = int(_number(sim, "n_recovery", "simulator.", source, positive=True, default=16))
+
+    lik = _table(d, "likelihood", source)
+    _unknown(lik, {"family", "nu", "noise_prior", "features"}, "likelihood.", source)
+    family = lik.get("family", "student_t")
+    if family not in ("student_t", "normal"):
+        raise _err(source, "likelihood.family", f"{family!r} unknown", "use student_t or normal")
+    nu = _number(lik, "nu", "likelihood.", source, positive=True, default=5.0)
+    noise_prior = _number(lik, "noise_prior", "likelihood.", source, positive=True, default=1.0)
+    feats = lik.get("features")
+    if not isinstance(feats, list) or not feats:
+        raise _err(source, "likelihood.features", "must be a non-empty list of feature names")
+    for f in feats:
+        if f not in OBSERVABLES:
+            raise _err(
+                source,
+                "likelihood.features",
+                f"{f!r} is not a feature",
+                f"choose from {', '.join(OBSERVABLES)}",
+            )
+
+    data = _table(d, "data", source)
+    _unknown(data, {"rate_bin_spm"}, "data.", source)
+    rate_bin = _number(data, "rate_bin_spm", "data.", source, positive=True, default=2.0)
+
+    params = []
+    for pname, pd in _table(d, "parameters", source).items():
+        prefix = f"parameters.{pname}."
+        if pname not in PARAMETERS:
+            raise _err(
+                source,
+                f"parameters.{pname}",
+                "unknown parameter",
+                f"choose from {', '.join(PARAMETERS)}",
+            )
+        if not isinstance(pd, dict):
+            raise _err(source, f"parameters.{pname}", "must be a table")
+        level = pd.get("level")
+        if level not in LEVELS:
+            raise _err(source, f"{prefix}level", f"{level!r} unknown", f"use {', '.join(LEVELS)}")
+        transform = PARAMETERS[pname][0]
+        if level == "fixed":
+            _unknown(pd, {"level", "value"}, prefix, source)
+            params.append(
+                ParamSpec(pname, level, transform, value=_number(pd, "value", prefix, source))
+            )
+            continue
+        _unknown(pd, {"level", "loc", "scale"}, prefix, source)
+        loc = pd.get("loc")
+        if not (isinstance(loc, list) and len(loc) == 2):
+            raise _err(
+                source, f"{prefix}loc", f"must be [mean, sd] of a Normal on the {transform} scale"
+            )
+        loc_n = Normal(
+            _number({"m": loc[0]}, "m", prefix + "loc", source),
+            _number({"s": loc[1]}, "s", prefix + "loc", source, positive=True),
+        )
+        scale = None
+        if level == "athlete":
+            scale = _number(pd, "scale", prefix, source, positive=True)
+        elif "scale" in pd:
+            raise _err(source, f"{prefix}scale", "only athlete-level parameters have a scale")
+        params.append(ParamSpec(pname, level, transform, loc=loc_n, scale_prior=scale))
+    if not any(p.level != "fixed" for p in params):
+        raise _err(
+            source, "parameters", "nothing to infer", "give at least one athlete/pooled parameter"
+        )
+    for p in params:
+        if p.name == "recovery_blend" and preset(pre, **overrides).recovery_shape != "blend":
+            raise _err(
+                source,
+                "model.overrides",
+                "recovery_blend is inferred but the recovery shape is not 'blend'",
+                'set recovery_shape = "blend"',
+            )
+    return ModelSpec(
+        name=str(name),
+        preset=pre,
+        overrides=overrides,
+        parameters=tuple(params),
+        features=tuple(feats),
+        likelihood=family,
+        nu=nu,
+        noise_prior=noise_prior,
+        n_drive=n_drive,
+        n_recovery=n_recovery,
+        rate_bin_spm=rate_bin,
+        source=source,
+    )
+
+
+def load_model_spec(path: str | Path) -> ModelSpec:
+    """Read and validate a ``models/*.toml`` file."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise InputError(
+            "model config not found", path=path, fix="see models/ for the shipped configs"
+        ) from None
+    except (UnicodeDecodeError, IsADirectoryError):
+        raise InputError("not a UTF-8 TOML file", path=path) from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"invalid TOML ({err})", path=path) from None
+    return parse_model_spec(d, str(path))

@@ -1,0 +1,139 @@
+"""Running inference: NUTS (default), SVI (fast path) and the seed's least-squares SysID."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_median
+from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
+
+from ._config import ModelSpec
+from ._model import CohortData, predict_features, rowing_model
+
+__all__ = ["FitResult", "fit_nuts", "fit_svi", "simulate_features", "prior_predictive"]
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Posterior draws grouped by chain, with what is needed to build the posterior file.
+
+    ``samples``: name -> array [chain, draw, ...]; ``sample_stats``: name -> [chain, draw]
+    (NUTS only); ``posterior_predictive`` [chain, draw, stroke, feature]; ``log_likelihood``
+    [chain, draw, stroke, feature] (NaN where the cell is masked); ``method``: nuts/svi/map.
+    """
+
+    samples: dict
+    sample_stats: dict
+    posterior_predictive: np.ndarray
+    log_likelihood: np.ndarray
+    method: str
+    mcmc: object | None = None
+
+
+def _group(samples: dict, chains: int) -> dict:
+    return {k: np.asarray(v).reshape(chains, -1, *np.shape(v)[1:]) for k, v in samples.items()}
+
+
+def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, chains: int):
+    ppc = Predictive(rowing_model, posterior_samples=flat, return_sites=["obs"])(
+        key, data, spec, obs=None
+    )["obs"]
+    ll = numpyro.infer.log_likelihood(rowing_model, flat, data, spec, obs=data.obs_filled())["obs"]
+    ll = np.where(data.mask[None], np.asarray(ll), np.nan)
+    shape = (chains, -1, data.n_strokes, len(data.features))
+    return np.asarray(ppc).reshape(shape), ll.reshape(shape)
+
+
+def fit_nuts(
+    data: CohortData,
+    spec: ModelSpec,
+    *,
+    chains: int = 4,
+    draws: int = 1000,
+    warmup: int = 1000,
+    seed: int = 0,
+    target_accept: float = 0.9,
+    max_tree_depth: int = 8,
+    progress: bool = True,
+) -> FitResult:
+    """NUTS in float64, chains in parallel over the available devices (CPU cores).
+
+    Starts from the prior median (robust: no extreme initial draws of the non-centred z).
+    """
+    kernel = NUTS(
+        rowing_model,
+        target_accept_prob=target_accept,
+        max_tree_depth=max_tree_depth,
+        init_strategy=init_to_median(num_samples=15),
+    )
+    method = "parallel" if jax.local_device_count() >= chains else "sequential"
+    mcmc = MCMC(
+        kernel,
+        num_warmup=warmup,
+        num_samples=draws,
+        num_chains=chains,
+        chain_method=method,
+        progress_bar=progress,
+    )
+    key = jax.random.key(seed)
+    k_run, k_ppc = jax.random.split(key)
+    mcmc.run(
+        k_run, data, spec, obs=data.obs_filled(), extra_fields=("num_steps", "energy", "diverging")
+    )
+    flat = mcmc.get_samples()
+    samples = _group(flat, chains)
+    extra = mcmc.get_extra_fields(group_by_chain=True)
+    stats = {
+        "diverging": np.asarray(extra["diverging"]),
+        "energy": np.asarray(extra["energy"]),
+        "n_steps": np.asarray(extra["num_steps"]),
+        "tree_depth": np.floor(np.log2(np.maximum(np.asarray(extra["num_steps"]), 1))).astype(int),
+    }
+    ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
+    return FitResult(samples, stats, ppc, ll, "nuts", mcmc)
+
+
+def fit_svi(
+    data: CohortData,
+    spec: ModelSpec,
+    *,
+    draws: int = 1000,
+    steps: int = 3000,
+    lr: float = 0.02,
+    low_rank: bool = False,
+    seed: int = 0,
+    progress: bool = True,
+) -> FitResult:
+    """Variational fast path: AutoNormal (or low-rank) guide, Adam, then draws from the guide.
+
+    An approximation: its intervals are typically too narrow for hierarchical scales.
+    """
+    guide_cls = AutoLowRankMultivariateNormal if low_rank else AutoNormal
+    guide = guide_cls(rowing_model, init_loc_fn=init_to_median(num_samples=15))
+    svi = SVI(rowing_model, guide, numpyro.optim.Adam(lr), Trace_ELBO())
+    key = jax.random.key(seed)
+    k_run, k_draw, k_ppc = jax.random.split(key, 3)
+    res = svi.run(k_run, steps, data, spec, obs=data.obs_filled(), progress_bar=progress)
+    flat = Predictive(rowing_model, guide=guide, params=res.params, num_samples=draws)(
+        k_draw, data, spec, obs=None
+    )
+    flat = {k: v for k, v in flat.items() if k != "obs"}
+    samples = _group(flat, 1)
+    ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, 1)
+    stats = {"elbo_loss": np.asarray(res.losses)}
+    return FitResult(samples, stats, ppc, ll, "svi")
+
+
+def prior_predictive(key, data: CohortData, spec: ModelSpec, draws: int = 1) -> dict:
+    """Draws of every site (parameters and ``obs``) from the prior predictive."""
+    return Predictive(rowing_model, num_samples=draws)(key, data, spec, obs=None)
+
+
+def simulate_features(values: dict, rates, spec: ModelSpec) -> np.ndarray:
+    """Noise-free simulator features [len(rates), feature] for one athlete's natural values."""
+    f = jax.jit(jax.vmap(lambda r: predict_features(values, r, spec)))
+    return np.asarray(f(jnp.asarray(rates, dtype=float)))

@@ -1,0 +1,184 @@
+"""The hierarchical model: per-athlete simulator parameters -> per-stroke features.
+
+One model signature, ``rowing_model(data, spec, obs=None)``: with ``obs=None`` it draws
+observations (prior predictive, design studies); with ``obs`` it conditions on them. Model code
+never reads files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+import pandas as pd
+
+from .._errors import InputError
+from ..features import simulated_curves, stroke_features
+from ..sim import replace, steady_state
+from ._config import PARAMETERS, ModelSpec
+
+__all__ = ["CohortData", "cohort_data", "rowing_model", "predict_features", "param_values"]
+
+
+@dataclass(frozen=True)
+class CohortData:
+    """Per-stroke observations of a cohort, arranged for the model.
+
+    Strokes of one athlete are grouped into stroke-rate bins (``rate_bin_spm`` wide); the
+    simulator runs once per (athlete, bin) *pair*, at the bin's mean rate.
+
+    Attributes
+    ----------
+    athlete_ids : athlete names (the ``athlete`` coordinate).
+    features : observed feature names (the ``feature`` coordinate).
+    obs : float array [stroke, feature]; NaN where not measured.
+    mask : bool array [stroke, feature]; True where observed.
+    stroke_athlete, stroke_pair : int arrays [stroke].
+    pair_athlete : int array [pair]; pair_rate : float array [pair] [strokes/min].
+    feature_scale : float array [feature]: a robust spread of each feature (median absolute
+        deviation × 1.4826 over all strokes), the unit of the noise prior.
+    """
+
+    athlete_ids: tuple[str, ...]
+    features: tuple[str, ...]
+    obs: np.ndarray
+    mask: np.ndarray
+    stroke_athlete: np.ndarray
+    stroke_pair: np.ndarray
+    pair_athlete: np.ndarray
+    pair_rate: np.ndarray
+    feature_scale: np.ndarray
+
+    @property
+    def n_athletes(self) -> int:
+        return len(self.athlete_ids)
+
+    @property
+    def n_strokes(self) -> int:
+        return int(self.obs.shape[0])
+
+    def obs_filled(self) -> jnp.ndarray:
+        """Observations with masked cells set to 0 (their likelihood is masked out)."""
+        return jnp.asarray(np.where(self.mask, self.obs, 0.0))
+
+
+def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features table") -> CohortData:
+    """Arrange a features table (one row per stroke, from ``rowbayes analyze``) for ``spec``."""
+    need = ["athlete_id", "stroke_rate_spm"]
+    for col in need:
+        if col not in table.columns:
+            raise InputError(
+                "missing column",
+                path=source,
+                column=col,
+                fix="use a table written by `rowbayes analyze`",
+            )
+    missing = [f for f in spec.features if f not in table.columns]
+    if missing:
+        raise InputError(
+            f"model {spec.name!r} observes {', '.join(missing)}, not in the table",
+            path=source,
+            fix="choose a model whose features the sensors provide",
+        )
+    rate = pd.to_numeric(table["stroke_rate_spm"], errors="coerce").to_numpy(float)
+    obs = table[list(spec.features)].apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    keep = np.isfinite(rate) & np.isfinite(obs).any(axis=1)
+    if not keep.any():
+        raise InputError("no stroke has a stroke rate and an observed feature", path=source)
+    table, rate, obs = table[keep], rate[keep], obs[keep]
+    ids, stroke_athlete = np.unique(table["athlete_id"].astype(str).to_numpy(), return_inverse=True)
+    bins = np.round(rate / spec.rate_bin_spm).astype(int)
+    pairs, stroke_pair = np.unique(np.stack([stroke_athlete, bins], 1), axis=0, return_inverse=True)
+    stroke_pair = stroke_pair.ravel()
+    pair_rate = np.array([rate[stroke_pair == k].mean() for k in range(len(pairs))])
+    mask = np.isfinite(obs)
+    med = np.nanmedian(obs, axis=0)
+    mad = 1.4826 * np.nanmedian(np.abs(obs - med), axis=0)
+    scale = np.where(np.isfinite(mad) & (mad > 0), mad, np.nanstd(obs, axis=0))
+    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    return CohortData(
+        athlete_ids=tuple(str(i) for i in ids),
+        features=tuple(spec.features),
+        obs=obs,
+        mask=mask,
+        stroke_athlete=stroke_athlete.astype(np.int32),
+        stroke_pair=stroke_pair.astype(np.int32),
+        pair_athlete=pairs[:, 0].astype(np.int32),
+        pair_rate=pair_rate,
+        feature_scale=scale,
+    )
+
+
+def _inverse(transform: str, u):
+    return jnp.exp(u) if transform == "log" else jax.nn.sigmoid(u)
+
+
+def predict_features(values: dict, rate, spec: ModelSpec):
+    """Simulator prediction of ``spec.features`` for one athlete at one stroke rate.
+
+    Parameters
+    ----------
+    values : dict of parameter name -> natural-scale value (``thrust_scale`` multiplies F_peak)
+    rate : stroke rate [strokes/min]
+    """
+    base = spec.base_params()
+    changes = {"stroke_rate_spm": rate}
+    for name, v in values.items():
+        field = PARAMETERS[name][1]
+        changes[field] = base.F_peak * v if name == "thrust_scale" else v
+    q = replace(base, **changes)
+    st = steady_state(q, n_drive=spec.n_drive, n_recovery=spec.n_recovery)
+    f = stroke_features(simulated_curves(st, q), st.period, st.drive_fraction, n_drive=st.n_drive)
+    f["gps_speed"] = st.v_mean
+    return jnp.stack([f[name] for name in spec.features])
+
+
+def param_values(spec: ModelSpec, n_athletes: int) -> dict:
+    """Sample the parameters (inside a model): natural-scale values per athlete [athlete]."""
+    out = {}
+    for ps in spec.parameters:
+        if ps.level == "fixed":
+            out[ps.name] = jnp.full(n_athletes, ps.value)
+        elif ps.level == "pooled":
+            u = numpyro.sample(f"{ps.name}_t", dist.Normal(ps.loc.loc, ps.loc.scale))
+            v = numpyro.deterministic(ps.name, _inverse(ps.transform, u))
+            out[ps.name] = jnp.broadcast_to(v, (n_athletes,))
+        else:
+            loc = numpyro.sample(f"{ps.name}_loc", dist.Normal(ps.loc.loc, ps.loc.scale))
+            scale = numpyro.sample(f"{ps.name}_scale", dist.HalfNormal(ps.scale_prior))
+            with numpyro.plate("athlete", n_athletes):
+                z = numpyro.sample(f"{ps.name}_z", dist.Normal(0.0, 1.0))  # non-centred
+            out[ps.name] = numpyro.deterministic(ps.name, _inverse(ps.transform, loc + scale * z))
+    return out
+
+
+def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
+    """Hierarchical model of per-stroke features given per-athlete simulator parameters.
+
+    Each stroke's observed features ~ Student-t(ν, μ, σ_f) (or Normal) around the simulator's
+    steady-state prediction μ at its athlete's parameters and rate bin; σ_f = s_f τ_f with
+    s_f the feature's robust spread in the data and τ_f ~ HalfNormal(noise_prior). Masked
+    cells (features a sensor set does not provide) contribute nothing.
+    """
+    values = param_values(spec, data.n_athletes)
+    pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
+    mu_pair = jax.vmap(lambda vals, r: predict_features(vals, r, spec))(
+        pair_values, jnp.asarray(data.pair_rate)
+    )
+    numpyro.deterministic("mu_pair", mu_pair)
+    n_feat = len(data.features)
+    with numpyro.plate("feature", n_feat):
+        tau = numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
+    sigma = tau * jnp.asarray(data.feature_scale)
+    mu = mu_pair[jnp.asarray(data.stroke_pair)]
+    if spec.likelihood == "student_t":
+        lik = dist.StudentT(spec.nu, mu, sigma)
+    else:
+        lik = dist.Normal(mu, sigma)
+    with numpyro.plate("stroke", data.n_strokes, dim=-2), numpyro.plate("feat", n_feat, dim=-1):
+        with numpyro.handlers.mask(mask=jnp.asarray(data.mask)):
+            numpyro.sample("obs", lik, obs=obs)

@@ -1,0 +1,116 @@
+"""Model configs: the shipped ones load; a bad one names the offending key."""
+
+import tomllib
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+import pytest
+
+from rowbayes._errors import InputError
+from rowbayes.infer import cohort_data, load_model_spec, parse_model_spec, prior_predictive
+
+MODELS = sorted((Path(__file__).parents[1] / "models").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", MODELS, ids=lambda p: p.name)
+def test_shipped_configs_load(path):
+    spec = load_model_spec(path)
+    assert spec.inferred and spec.features
+    spec.base_params()
+    assert parse_model_spec(tomllib.loads(path.read_text()), str(path)) == spec
+
+
+def test_the_three_required_configs_exist():
+    names = {p.stem for p in MODELS}
+    assert {"seed_hull_imu", "hull_imu_gps", "eight_hull_imu_gps"} <= names
+
+
+def _base():
+    return tomllib.loads((Path(__file__).parents[1] / "models" / "seed_hull_imu.toml").read_text())
+
+
+@pytest.mark.parametrize(
+    "edit, key, words",
+    [
+        (lambda d: d["model"].update(preset="4x"), "model.preset", "is not a preset"),
+        (lambda d: d.update(extra={}), "extra", "unknown key"),
+        (
+            lambda d: d["likelihood"].update(features=["speed"]),
+            "likelihood.features",
+            "not a feature",
+        ),
+        (lambda d: d["likelihood"].update(nu=-1), "likelihood.nu", "must be positive"),
+        (
+            lambda d: d["parameters"].update(gamma={"level": "fixed", "value": 1}),
+            "parameters.gamma",
+            "unknown parameter",
+        ),
+        (
+            lambda d: d["parameters"]["alpha"].update(level="team"),
+            "parameters.alpha.level",
+            "unknown",
+        ),
+        (lambda d: d["parameters"]["alpha"].update(loc=[1.0]), "parameters.alpha.loc", "must be"),
+        (lambda d: d["parameters"]["alpha"].pop("scale"), "parameters.alpha.scale", "missing"),
+        (
+            lambda d: d["model"].update(overrides={"alpha": -1.0}),
+            "model.overrides",
+            "outside its range",
+        ),
+        (lambda d: d["model"].update(overrides={}), "model.overrides", "not 'blend'"),
+    ],
+)
+def test_bad_config_names_the_key(edit, key, words):
+    d = _base()
+    edit(d)
+    with pytest.raises(InputError) as err:
+        parse_model_spec(d, "models/x.toml")
+    msg = str(err.value)
+    assert f"column '{key}'" in msg and words in msg and "models/x.toml" in msg
+
+
+def test_unreadable_config(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[model\nname=")
+    with pytest.raises(InputError, match="invalid TOML"):
+        load_model_spec(bad)
+    with pytest.raises(InputError, match="not found"):
+        load_model_spec(tmp_path / "none.toml")
+
+
+def test_cohort_data_bins_rates_and_masks_missing_features():
+    spec = load_model_spec(MODELS[0].parent / "hull_imu_gps.toml")
+    rng = np.random.default_rng(0)
+    tab = pd.DataFrame(
+        {"athlete_id": ["b", "a", "a", "a", "b"], "stroke_rate_spm": [30.2, 24.1, 24.4, 30.0, 30.6]}
+    )
+    for f in spec.features:
+        tab[f] = rng.normal(size=5)
+    tab.loc[1, "gps_speed"] = np.nan
+    data = cohort_data(tab, spec)
+    assert data.athlete_ids == ("a", "b")
+    assert len(data.pair_rate) == 3  # a@24, a@30, b@30
+    assert not data.mask[1, spec.features.index("gps_speed")] and data.mask.sum() == 5 * 7 - 1
+    with pytest.raises(InputError, match="not in the table"):
+        cohort_data(tab.drop(columns="gps_speed"), spec)
+
+
+def test_prior_predictive_has_the_model_shapes():
+    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    tab = pd.DataFrame(
+        {
+            "athlete_id": np.repeat(["a", "b", "c"], 4),
+            "stroke_rate_spm": np.tile([28.0, 28.5, 32.0, 32.2], 3),
+        }
+    )
+    for f in spec.features:
+        tab[f] = 0.0
+    data = cohort_data(tab, spec)
+    draws = prior_predictive(jax.random.key(0), data, spec, draws=3)
+    assert draws["obs"].shape == (3, 12, len(spec.features))
+    assert draws["alpha"].shape == (3, 3) and np.all(np.asarray(draws["alpha"]) > 0)
+    blend = np.asarray(draws["recovery_blend"])
+    assert np.all((blend > 0) & (blend < 1))
+    assert np.all(np.isfinite(np.asarray(draws["obs"])))
