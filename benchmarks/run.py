@@ -221,6 +221,42 @@ def measure_peer_eight(cfg: Config) -> str:
     )
 
 
+def measure_pipeline(cfg: Config) -> str:
+    """Read -> features on one hour of 100 Hz hull IMU (seed mock-real noise), both pipelines."""
+    import tempfile
+
+    import jax
+    import pandas as pd
+    import seed_listing as seed
+
+    from rowbayes import sim as rs
+    from rowbayes.pipeline import analyze_file
+
+    p = rs.preset("8+")
+    seconds = 60.0 if cfg.min_time < 1.0 else 3600.0  # --quick: one minute
+    imu = rs.corrupt_imu(
+        jax.random.key(0), rs.synthetic_imu(rs.simulate(p, seconds, 0.01), p), rs.SEED_MOCK_REAL
+    )
+    n = int(np.asarray(imu["t"]).size)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "A01_hour.csv"
+        pd.DataFrame({k: np.asarray(v) for k, v in imu.items()}).to_csv(path, index=False)
+        analyze_file(path)  # warm-up: JIT compilation of the features
+        t0 = time.perf_counter()
+        df, _ = analyze_file(path)
+        ours = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = seed.process_imu_csv(str(path), fs=100.0)
+        theirs = time.perf_counter() - t0
+    return (
+        f"pipeline read->features, {seconds / 3600:.3g} h at 100 Hz ({n} samples): rowbayes "
+        f"{ours:.2f} s ({n / ours / 1e6:.2f} M samples/s, {len(df)} strokes), seed "
+        f"{theirs:.2f} s ({n / theirs / 1e6:.2f} M samples/s, {out['stroke_idx'].size} "
+        f"catches); target one hour < 1 s and >= 10x: "
+        f"{'met' if ours < 1.0 and theirs / ours >= 10 else 'NOT met'}, ratio={theirs / ours:.1f}"
+    )
+
+
 @dataclass(frozen=True)
 class Measure:
     name: str
@@ -235,6 +271,7 @@ MEASURES: list[Measure] = [
         for a in (1, 36, 1024)
     ),
     Measure("peer_8plus", measure_peer_eight),
+    Measure("pipeline", measure_pipeline),
 ]
 
 

@@ -156,6 +156,31 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_analyze(args) -> int:
+    from ._atomic import check_writable, write_table
+    from .pipeline import analyze_file
+
+    out = check_writable(args.out, args.force)
+    import pandas as pd
+
+    frames = []
+    for path in args.files:
+        df, report = analyze_file(
+            path,
+            athlete_id=args.athlete,
+            format=args.format,
+            n_drive=args.n_drive,
+            n_recovery=args.n_recovery,
+        )
+        frames.append(df)
+        cleaned = ", ".join(f"{k}={v}" for k, v in report.items() if k != "file" and v)
+        print(f"{path}: {cleaned}", file=sys.stderr)
+    table = pd.concat(frames, ignore_index=True)
+    write_table(table, out, force=args.force)
+    print(f"wrote {out}: {len(table)} strokes from {len(args.files)} file(s)", file=sys.stderr)
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
@@ -217,6 +242,33 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
     f.set_defaults(func=_cmd_figures)
+
+    a = sub.add_parser(
+        "analyze",
+        help="sensor files -> per-stroke features table",
+        description="Read IMU (CSV/Parquet), Quiske, SpeedCoach or FIT files, segment strokes and "
+        "write one row per stroke with athlete_id, session_id, stroke_index, t_start, "
+        "stroke_rate_spm, drive_fraction, quality flags and the features. A cleaning summary "
+        "goes to stderr.",
+    )
+    a.add_argument("files", nargs="+", metavar="FILE")
+    who = a.add_mutually_exclusive_group()
+    who.add_argument("--athlete", help="athlete id for every file")
+    who.add_argument(
+        "--athlete-from-filename",
+        action="store_true",
+        help="athlete id = file name up to the first '_' (the default)",
+    )
+    a.add_argument(
+        "--format",
+        default="auto",
+        choices=("auto", "imu-csv", "parquet", "quiske", "speedcoach", "fit"),
+    )
+    a.add_argument("--n-drive", type=int, default=32, help="phase-grid points on the drive")
+    a.add_argument("--n-recovery", type=int, default=32, help="phase-grid points on the recovery")
+    a.add_argument("--out", required=True, help="output .csv or .parquet")
+    a.add_argument("--force", action="store_true", help="overwrite an existing output")
+    a.set_defaults(func=_cmd_analyze)
 
     d = sub.add_parser(
         "demo",

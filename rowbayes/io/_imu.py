@@ -388,12 +388,15 @@ def _read_csv_fast(lines_txt, h, delim, path, mapping):
     if not body:
         return None
     width = len(header) - 1
-    for ln in body:
-        # Per-line delimiter count is exact here because the quote check below rejects quotes.
-        if ln.count(delim) != width or not ln.strip():
-            return None
     text = "\n".join(body)
     if '"' in text or "#" in text:
+        return None
+    # Every line has exactly `width` delimiters and none is blank: the total count matches, and
+    # the C parser below raises on any line with too many fields (so none can have too few).
+    # Exact because quotes are rejected above; vectorised instead of a per-line loop.
+    if text.count(delim) != width * len(body) or "\n\n" in text or not body[0].strip():
+        return None
+    if any(not ln.strip() for ln in (body[0], body[-1])) or "\n \n" in text:
         return None
     try:
         df = pd.read_csv(

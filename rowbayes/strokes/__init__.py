@@ -1,5 +1,8 @@
 """Stroke segmentation and the StrokeSet container."""
 
+from ._segment import detect_catches as detect_catches
+from ._segment import detect_finishes as detect_finishes
+from ._segment import segment as segment
 from ._strokeset import CHANNELS as CHANNELS
 from ._strokeset import QUALITY_FLAGS as QUALITY_FLAGS
 from ._strokeset import StrokeSet as StrokeSet

@@ -1,0 +1,253 @@
+"""From a sensor file to a per-stroke features table: read → signal → strokes → features.
+
+Entry points part-way down: :func:`analyze_file` (a file), :func:`strokes_from_recording` (an
+IMU recording already read), :func:`strokes_from_quiske` (a Quiske export already read) and
+:func:`features_frame` (a StrokeSet).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import io
+from ._errors import InputError
+from .features import FEATURES, features_table
+from .strokes import QUALITY_FLAGS, StrokeSet
+
+__all__ = [
+    "analyze_file",
+    "analyze_files",
+    "features_frame",
+    "strokes_from_recording",
+    "strokes_from_quiske",
+    "ID_COLUMNS",
+]
+
+#: Columns of a features table before the features themselves.
+ID_COLUMNS = ("athlete_id", "session_id", "stroke_index", "t_start", "quality")
+_QUISKE_FS = 100.0  # rate at which Quiske's time-normalised curves are laid end to end [Hz]
+
+
+def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
+    """Segment an IMU :class:`~rowbayes.io.Recording` (every gap-free segment of it).
+
+    Returns the StrokeSet (strokes of all segments, in time order) and a report of counts.
+    """
+    from .signal import hull_signals
+    from .strokes._segment import segment
+
+    sets, report = [], Counter()
+    for part in rec.split():
+        if part.duration < 10.0:
+            report["segments_too_short"] += 1
+            continue
+        hs = hull_signals(part.t, part.acc, part.gyro, fs=100.0)
+        try:
+            ss = segment(
+                hs.t,
+                hs.surge_acc,
+                hs.pitch,
+                hs.pitch_rate,
+                hs.fs,
+                n_drive=n_drive,
+                n_recovery=n_recovery,
+                gap=hs.gap,
+                saturated=hs.saturated,
+            )
+        except ValueError as err:
+            raise InputError(
+                f"stroke segmentation failed ({err})",
+                path=rec.path,
+                fix="check that the file is an on-water hull IMU session",
+            ) from None
+        report["segments"] += 1
+        report["gyro_bias_calibrated"] += int(bool(hs.report.get("bias_found", False)))
+        sets.append(ss)
+    if not sets:
+        raise InputError("no segment of at least 10 s to analyse", path=rec.path)
+    return _concat(sets), dict(report)
+
+
+def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
+    """Quiske strokes (already segmented, 200-point time-normalised boat acceleration) as a
+    StrokeSet. The curves are laid end to end in time at their own stroke periods and go through
+    the same finish detection and phase-grid resampling as an IMU session; the catches are the
+    export's. Quiske has no pitch channel: pitch and pitch rate are NaN (masked downstream).
+    """
+    from .strokes._segment import segment
+
+    period = 60.0 / np.asarray(q.stroke_rate_spm, dtype=float)
+    n = period.size
+    good = np.isfinite(period) & np.all(np.isfinite(q.boat_acc), axis=1)
+    starts = np.concatenate([[0.0], np.cumsum(period)])
+    t = np.arange(0.0, starts[-1], 1.0 / _QUISKE_FS)
+    k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, n - 1)
+    u = (t - starts[k]) / period[k]
+    m = q.boat_acc.shape[1]
+    pos = u * m
+    j0 = np.clip(np.floor(pos).astype(int), 0, m - 1)
+    j1 = np.clip(j0 + 1, 0, m - 1)
+    frac = pos - np.floor(pos)
+    acc = (1 - frac) * q.boat_acc[k, j0] + frac * q.boat_acc[k, j1]
+    acc = np.where(good[k], acc, np.nan)
+    nan = np.full_like(t, np.nan)
+    ss = segment(
+        t,
+        np.nan_to_num(acc),
+        nan,
+        nan,
+        _QUISKE_FS,
+        n_drive=n_drive,
+        n_recovery=n_recovery,
+        catches=starts,
+    )
+    keep = good[: ss.n_strokes]
+    cov = {"gps_speed": np.asarray(q.gps_speed, dtype=float)[: ss.n_strokes]}
+    ss = StrokeSet(
+        curves=ss.curves[keep],
+        n_drive=ss.n_drive,
+        t_start=np.asarray(q.t_start, dtype=float)[: ss.n_strokes][keep],
+        period=ss.period[keep],
+        drive_fraction=ss.drive_fraction[keep],
+        quality=ss.quality[keep],
+        covariates={k_: v[keep] for k_, v in cov.items()},
+        channels=ss.channels,
+    )
+    report = {"strokes_in_file": int(n), "strokes_with_bad_curves": int(n - good.sum())}
+    return ss, report
+
+
+def _concat(sets: list[StrokeSet]) -> StrokeSet:
+    if len(sets) == 1:
+        return sets[0]
+    keys = set.intersection(*(set(s.covariates) for s in sets))
+    return StrokeSet(
+        curves=np.concatenate([s.curves for s in sets]),
+        n_drive=sets[0].n_drive,
+        t_start=np.concatenate([s.t_start for s in sets]),
+        period=np.concatenate([s.period for s in sets]),
+        drive_fraction=np.concatenate([s.drive_fraction for s in sets]),
+        quality=np.concatenate([s.quality for s in sets]),
+        covariates={k: np.concatenate([s.covariates[k] for s in sets]) for k in keys},
+        channels=sets[0].channels,
+    )
+
+
+def features_frame(strokes: StrokeSet, athlete_id: str, session_id: str) -> pd.DataFrame:
+    """One row per stroke: identifiers, timing, quality flags, features and GPS speed."""
+    tab = features_table(strokes)
+    df = pd.DataFrame(
+        {
+            "athlete_id": athlete_id,
+            "session_id": session_id,
+            "stroke_index": np.arange(strokes.n_strokes),
+            "t_start": strokes.t_start,
+            "quality": strokes.quality,
+        }
+    )
+    for name in ("stroke_rate_spm", "drive_fraction"):
+        df.insert(4, name, tab[name]) if name == "stroke_rate_spm" else df.insert(
+            5, name, tab[name]
+        )
+    for name in FEATURES:
+        if name not in df:
+            df[name] = tab[name]
+    df["gps_speed"] = strokes.covariates.get("gps_speed", np.full(strokes.n_strokes, np.nan))
+    return df
+
+
+def _per_stroke_frame(df: pd.DataFrame, athlete_id, session_id, rate_col, speed_col, t_col):
+    """SpeedCoach / FIT per-stroke rows: stroke rate and speed, no curve features."""
+    n = len(df)
+    out = pd.DataFrame(
+        {
+            "athlete_id": athlete_id,
+            "session_id": session_id,
+            "stroke_index": np.arange(n),
+            "t_start": pd.to_numeric(df[t_col], errors="coerce").to_numpy(float),
+            "quality": np.zeros(n, dtype=np.int64),
+        }
+    )
+    for name in FEATURES:
+        out[name] = np.nan
+    out["stroke_rate_spm"] = pd.to_numeric(df[rate_col], errors="coerce").to_numpy(float)
+    out["gps_speed"] = pd.to_numeric(df[speed_col], errors="coerce").to_numpy(float)
+    return out
+
+
+def analyze_file(
+    path: str | Path,
+    *,
+    athlete_id: str | None = None,
+    session_id: str | None = None,
+    format: str = "auto",
+    n_drive: int = 32,
+    n_recovery: int = 32,
+) -> tuple[pd.DataFrame, dict]:
+    """Features table of one file and a report of what was read, cleaned and flagged.
+
+    ``athlete_id`` defaults to the file name's part before the first ``_``; ``session_id`` to
+    the file name without extension.
+    """
+    path = Path(path)
+    athlete_id = athlete_id or path.stem.split("_")[0]
+    session_id = session_id or path.stem
+    obj = io.read(path, format=format)
+    report = {"file": str(path)}
+    if isinstance(obj, io.Recording):
+        ss, rep = strokes_from_recording(obj, n_drive=n_drive, n_recovery=n_recovery)
+        report |= {f"cleaning_{k}": v for k, v in obj.cleaning.items()} | rep
+        df = features_frame(ss, athlete_id, session_id)
+    elif isinstance(obj, io.QuiskeStrokes):
+        ss, rep = strokes_from_quiske(obj, n_drive=n_drive, n_recovery=n_recovery)
+        report |= {f"cleaning_{k}": v for k, v in obj.cleaning.items()} | rep
+        df = features_frame(ss, athlete_id, session_id)
+    elif "speed_gps_mps" in obj.columns:  # SpeedCoach per-stroke section
+        df = _per_stroke_frame(
+            obj, athlete_id, session_id, "stroke_rate_spm", "speed_gps_mps", "elapsed_time_s"
+        )
+    else:  # FIT records
+        if "stroke_rate_spm" not in obj.columns or "speed_mps" not in obj.columns:
+            raise InputError("FIT file has no cadence/speed records", path=path)
+        df = _per_stroke_frame(
+            obj, athlete_id, session_id, "stroke_rate_spm", "speed_mps", "time_s"
+        )
+        if {"stroke_drive_time_s", "stroke_recovery_time_s"} <= set(obj.columns):
+            drive = obj["stroke_drive_time_s"].to_numpy(float)
+            df["drive_fraction"] = drive / (drive + obj["stroke_recovery_time_s"].to_numpy(float))
+    report["strokes"] = len(df)
+    for flag, bit in QUALITY_FLAGS.items():
+        report[f"flag_{flag}"] = int(np.count_nonzero(df["quality"].to_numpy() & bit))
+    if len(df) == 0:
+        raise InputError(
+            "no strokes found", path=path, fix="check the sensor file covers rowing at 16-44 spm"
+        )
+    return df, report
+
+
+def analyze_files(
+    paths,
+    *,
+    athlete_id=None,
+    athlete_from_filename=True,
+    format="auto",
+    n_drive: int = 32,
+    n_recovery: int = 32,
+):
+    """:func:`analyze_file` over several files; one table, one report per file."""
+    frames, reports = [], []
+    for p in paths:
+        df, rep = analyze_file(
+            p,
+            athlete_id=athlete_id if not athlete_from_filename else None,
+            format=format,
+            n_drive=n_drive,
+            n_recovery=n_recovery,
+        )
+        frames.append(df)
+        reports.append(rep)
+    return pd.concat(frames, ignore_index=True), reports

@@ -1,0 +1,220 @@
+"""Sensor mounting rotation relative to the hull, and hull-frame surge, pitch and pitch rate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from ._orientation import orientation, tilt_complementary
+from ._preprocess import block_mean, zero_phase_bandpass, zero_phase_lowpass
+
+__all__ = ["mount_alignment", "HullMotion", "to_hull", "forward_asymmetry"]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _rotate(v: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rows of v (n, 3) rotated by R: ``(R @ v.T).T``. (A (n, 3) @ (3, 3) matmul is ~10× slower
+    than einsum here.)"""
+    return np.einsum("ij,nj->ni", R, v)
+
+
+def forward_asymmetry(x, q: float = 0.02) -> float:
+    """Quantile asymmetry of a surge acceleration, ``(q_lo + q_hi − 2 median) / (q_hi − q_lo)``.
+
+    Negative when the lower tail is the longer one. A rowing hull decelerates harder at the
+    catch than it ever accelerates in the drive: on-water boat-acceleration curves (Quiske,
+    ``tests/data/rowingdata``, 139 of 139 strokes at 18–38 spm; a single at 32 spm, −9.8 vs
+    +4.0 m/s², shared/REFERENCE.md) and the ``8+`` preset all give a negative value, so a
+    positive one means the forward axis points to the stern.
+
+    Parameters
+    ----------
+    x : array (n,)
+        Band-limited surge acceleration [m/s²].
+    q : float
+        Tail probability of the quantiles [-].
+
+    Returns
+    -------
+    float in [-1, 1]
+    """
+    lo, med, hi = np.quantile(np.asarray(x, dtype=float), [q, 0.5, 1.0 - q])
+    return float((lo + hi - 2.0 * med) / (hi - lo)) if hi > lo else 0.0
+
+
+def _alignment(acc, fs, up=None, forward=None, band_hz=(0.1, 5.0)):
+    acc = np.asarray(acc, dtype=float)
+    z = _unit(np.mean(acc, axis=0) if up is None else np.asarray(up, dtype=float))
+    # Any orthonormal pair spanning the horizontal plane, to express the 2-D covariance in.
+    helper = np.eye(3)[np.argmin(np.abs(z))]
+    e1 = _unit(np.cross(helper, z))
+    e2 = np.cross(z, e1)
+    # The band ends at 5 Hz: block means at ~25 Hz lose nothing and make this stage cheap.
+    q = max(1, int(fs / (5.0 * band_hz[1])))
+    dec = block_mean(acc - acc.mean(axis=0), q)
+    dyn = zero_phase_bandpass(dec, fs / q, *band_hz, axis=0)
+    h = np.einsum("nj,jk->nk", dyn, np.column_stack([e1, e2]))  # horizontal dynamic force
+    evals, evecs = np.linalg.eigh(np.cov(h.T))
+    x = _unit(evecs[0, 1] * e1 + evecs[1, 1] * e2)  # largest eigenvalue comes last
+    asym = forward_asymmetry(np.einsum("nj,j->n", dyn, x))
+    if forward is not None:
+        flip = float(np.dot(x, np.asarray(forward, dtype=float))) < 0
+    else:
+        flip = asym > 0
+    if flip:
+        x, asym = -x, -asym
+    y = np.cross(z, x)
+    R = np.vstack([x, y, z])
+    info = {
+        "anisotropy": float(evals[1] / max(evals[0], 1e-300)),
+        "forward_asymmetry": asym,
+        "forward_from": "given" if forward is not None else "asymmetry",
+    }
+    return R, info
+
+
+def mount_alignment(
+    acc, fs: float, *, up=None, forward=None, band_hz: tuple[float, float] = (0.1, 5.0)
+) -> np.ndarray:
+    """Rotation from the sensor frame to the hull frame (FLU), ``hull = R @ sensor``.
+
+    1. **Up** is the direction of the mean specific force (over a session the surge
+       acceleration averages out, gravity does not) — or ``up`` if given, e.g. the mean
+       accelerometer of a still segment. The hull's mean trim is therefore pitch 0.
+    2. **Forward** is the principal axis of the horizontal part of the band-passed acceleration:
+       the stroke's surge acceleration (±3–10 m/s²) dominates sway and yaw.
+    3. **Its sign**: the catch check is the deepest excursion of a rowing hull's acceleration,
+       so the forward axis is the one along which the acceleration's lower tail is the longer
+       (:func:`forward_asymmetry` < 0). This is a fact about real boats and the ``8+`` preset;
+       the ``seed`` preset at low rates or short drives violates it (its drive peak outgrows
+       the catch), so pass ``forward`` when the mounting direction is known.
+
+    Parameters
+    ----------
+    acc : array (n, 3)
+        Accelerometer, sensor frame, uniform at ``fs`` [m/s²].
+    fs : float
+        Sample rate [Hz].
+    up : array (3,), optional
+        Known up direction in the sensor frame (any length).
+    forward : array (3,), optional
+        Rough forward direction in the sensor frame; only the sign of its projection on the
+        estimated axis is used.
+    band_hz : (float, float)
+        Band of the dynamic acceleration used for the forward axis [Hz].
+
+    Returns
+    -------
+    R : array (3, 3)
+        Proper rotation (det +1); rows are the hull's forward, port and up axes in sensor
+        coordinates.
+    """
+    return _alignment(acc, fs, up, forward, band_hz)[0]
+
+
+@dataclass(frozen=True)
+class HullMotion:
+    """Hull-frame motion from :func:`to_hull` (arrays of shape (n,)).
+
+    Attributes
+    ----------
+    surge_acc : horizontal surge acceleration of the hull, gravity removed, forward positive
+        [m/s²].
+    pitch, pitch_rate : bow-up pitch relative to the mean trim [rad] and its rate [rad/s].
+    roll, roll_rate : roll (port up) [rad] and its rate [rad/s].
+    """
+
+    surge_acc: np.ndarray
+    pitch: np.ndarray
+    pitch_rate: np.ndarray
+    roll: np.ndarray
+    roll_rate: np.ndarray
+
+
+def to_hull(
+    acc,
+    gyro,
+    R,
+    fs: float,
+    *,
+    method: Literal["complementary", "imufusion"] = "complementary",
+    crossover_hz: float = 0.1,
+    lever_arm: tuple[float, float] = (0.0, 0.0),
+    gyro_bias=None,
+    g: float | None = None,
+    fusion_gain: float = 0.5,
+) -> HullMotion:
+    """Hull surge acceleration, pitch and pitch rate from sensor-frame IMU samples.
+
+    Parameters
+    ----------
+    acc : array (n, 3)
+        Accelerometer, sensor frame, uniform at ``fs`` [m/s²].
+    gyro : array (n, 3)
+        Gyroscope, sensor frame [rad/s].
+    R : array (3, 3)
+        Sensor-to-hull rotation from :func:`mount_alignment`.
+    fs : float
+        Sample rate [Hz].
+    method : ``"complementary"`` or ``"imufusion"``
+        Orientation estimate: the zero-phase :func:`tilt_complementary` (default; offline,
+        drift-free, vectorised) or the causal Fusion AHRS :func:`orientation`.
+    crossover_hz : float
+        Complementary-filter corner [Hz].
+    lever_arm : (float, float)
+        Sensor position (x forward, z up) relative to the pitch axis [m]; corrects the
+        tangential and centripetal terms ``−z θ̈ − x θ̇²`` of the measured surge. (0, 0) when
+        unknown: the error is then ``z θ̈``, e.g. ≈ 0.5 m/s² peak for the seed preset's 11°
+        pitch and 0.25 m, negligible for an eight.
+    gyro_bias : array (3,), optional
+        Sensor-frame gyro bias to subtract [rad/s].
+    g : float, optional
+        Gravity [m/s²]; default the magnitude of the mean specific force, so an accelerometer
+        scale error does not leave a ``Δg sin θ`` residue.
+    fusion_gain : float
+        Fusion gain for ``method="imufusion"``.
+
+    Returns
+    -------
+    HullMotion
+
+    Notes
+    -----
+    With bow-up pitch θ, the hull-x specific force is ``f_x = a cos θ − z θ̈ − x θ̇² + g sin θ``
+    (``rowbayes.sim.synthetic_imu``), so ``a = (f_x − g sin θ + z θ̈ + x θ̇²) / cos θ``; heave
+    is neglected.
+    """
+    acc = np.asarray(acc, dtype=float)
+    gyro = np.asarray(gyro, dtype=float)
+    R = np.asarray(R, dtype=float)
+    if gyro_bias is not None:
+        gyro = gyro - np.asarray(gyro_bias, dtype=float)
+    acc_h = _rotate(acc, R)
+    gyro_h = _rotate(gyro, R)
+    g_est = float(np.linalg.norm(acc_h.mean(axis=0))) if g is None else float(g)
+    if method == "complementary":
+        tilt = tilt_complementary(acc_h, gyro_h, fs, crossover_hz)
+        pitch, pitch_rate, roll, roll_rate = tilt.pitch, tilt.pitch_rate, tilt.roll, tilt.roll_rate
+    elif method == "imufusion":
+        # Fusion has no bias state; the mean roll/pitch rate is the bias (the angles are bounded).
+        bias = np.array([*gyro_h[:, :2].mean(axis=0), 0.0])
+        t = np.arange(acc_h.shape[0]) / fs
+        ori = orientation(t, acc_h, gyro_h, fs, gain=fusion_gain, gyro_bias=bias, g=g_est)
+        roll, pitch = ori.euler[:, 0], ori.euler[:, 1]
+        roll_rate, pitch_rate = gyro_h[:, 0] - bias[0], -(gyro_h[:, 1] - bias[1])
+    else:
+        raise ValueError(f"method={method!r} must be 'complementary' or 'imufusion'")
+    x_arm, z_arm = lever_arm
+    f_x = acc_h[:, 0]
+    if x_arm or z_arm:
+        # Differentiating the raw gyro would turn its white noise into ~fs × σ of θ̈; the pitch
+        # motion itself is slow, so the lever-arm terms use a 5 Hz low-passed rate.
+        rate = zero_phase_lowpass(pitch_rate, fs, min(5.0, 0.4 * fs))
+        f_x = f_x + z_arm * np.gradient(rate) * fs + x_arm * rate**2
+    surge = (f_x - g_est * np.sin(pitch)) / np.cos(pitch)
+    return HullMotion(surge, pitch, pitch_rate, roll, roll_rate)

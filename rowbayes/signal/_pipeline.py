@@ -1,0 +1,225 @@
+"""Raw hull IMU stream -> uniform hull-frame surge acceleration, pitch and pitch rate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ._mount import _alignment, to_hull
+from ._preprocess import (
+    clip_outliers,
+    gap_mask,
+    resample_uniform,
+    saturation_mask,
+    static_bias,
+    zero_phase_lowpass,
+)
+
+__all__ = ["HullSignals", "hull_signals"]
+
+
+@dataclass(frozen=True)
+class HullSignals:
+    """Uniformly sampled hull-frame signals from :func:`hull_signals`.
+
+    Attributes
+    ----------
+    t : array (n,)
+        Uniform sample times [s] (the recording's clock).
+    fs : float
+        Sample rate [Hz].
+    surge_acc : array (n,)
+        Horizontal surge acceleration, gravity removed, forward positive [m/s²].
+    pitch, pitch_rate : arrays (n,)
+        Bow-up pitch relative to the mean trim [rad] and its rate [rad/s].
+    roll, roll_rate : arrays (n,)
+        Roll, port side up positive [rad], and its rate [rad/s].
+    gap : bool array (n,)
+        Samples interpolated across a gap longer than ``max_gap`` in the raw stream.
+    saturated : bool array (n,)
+        Samples next to a raw sample at the accelerometer's or gyroscope's range.
+    R : array (3, 3)
+        Sensor-to-hull rotation used, ``hull = R @ sensor``.
+    report : dict
+        What each stage did (see :func:`hull_signals`).
+    """
+
+    t: np.ndarray
+    fs: float
+    surge_acc: np.ndarray
+    pitch: np.ndarray
+    pitch_rate: np.ndarray
+    roll: np.ndarray
+    roll_rate: np.ndarray
+    gap: np.ndarray
+    saturated: np.ndarray
+    R: np.ndarray
+    report: dict = field(default_factory=dict)
+
+
+def _rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [deg] of the hull-to-sensor rotation R.T = Rz(yaw) Ry(pitch) Rx(roll)."""
+    M = R.T
+    return (
+        float(np.degrees(np.arctan2(M[2, 1], M[2, 2]))),
+        float(np.degrees(-np.arcsin(np.clip(M[2, 0], -1.0, 1.0)))),
+        float(np.degrees(np.arctan2(M[1, 0], M[0, 0]))),
+    )
+
+
+def hull_signals(
+    t,
+    acc,
+    gyro,
+    fs: float = 100.0,
+    *,
+    R=None,
+    forward=None,
+    acc_range: float | None = None,
+    gyro_range: float | None = None,
+    clip_k: float = 8.0,
+    max_gap: float = 0.1,
+    orientation_method: Literal["complementary", "imufusion"] = "complementary",
+    crossover_hz: float = 0.1,
+    lowpass_hz: float | None = None,
+    lever_arm: tuple[float, float] = (0.0, 0.0),
+) -> HullSignals:
+    """Hull surge acceleration, pitch and pitch rate from a raw 6-axis hull IMU stream.
+
+    Stages, in order (each is a public function of :mod:`rowbayes.signal`):
+
+    1. :func:`resample_uniform` onto ``fs``; :func:`gap_mask` and :func:`saturation_mask` on
+       the raw stream, carried to the uniform grid.
+    2. :func:`static_bias`: gyro bias from still segments (start/end at rest), if any.
+    3. :func:`clip_outliers` per channel (median ± ``clip_k`` robust s.d.).
+    4. :func:`mount_alignment` (unless ``R`` is given): up from mean gravity, forward from the
+       surge-acceleration axis and its catch asymmetry.
+    5. Orientation in the hull frame (:func:`tilt_complementary`, or :func:`orientation` with
+       ``orientation_method="imufusion"``), 6. gravity removal and 7. hull-frame surge, pitch
+       and pitch rate (:func:`to_hull`), then a zero-phase low-pass at ``lowpass_hz``.
+
+    Parameters
+    ----------
+    t : array (n,)
+        Raw sample times [s]; may be jittered, have dropped samples or repeats.
+    acc : array (n, 3)
+        Accelerometer, sensor frame, specific force (still: ``(0, 0, +9.81)``) [m/s²].
+    gyro : array (n, 3)
+        Gyroscope, sensor frame [rad/s].
+    fs : float
+        Output sample rate [Hz].
+    R : array (3, 3), optional
+        Known sensor-to-hull rotation; skips stage 4.
+    forward : array (3,), optional
+        Rough forward direction in the sensor frame, to fix the sign of the estimated forward
+        axis (see :func:`mount_alignment`).
+    acc_range, gyro_range : float, optional
+        Sensor full scale [m/s²], [rad/s]; without them saturation is detected as runs at a
+        channel's extreme value.
+    clip_k : float
+        Outlier clipping half-width [robust s.d.].
+    max_gap : float
+        Longest raw-sample spacing not flagged as a gap [s].
+    orientation_method : ``"complementary"`` or ``"imufusion"``
+    crossover_hz : float
+        Complementary-filter corner [Hz].
+    lowpass_hz : float or None
+        Final zero-phase low-pass of the outputs [Hz]; None (default) keeps the full
+        bandwidth, which :func:`rowbayes.strokes.detect_catches` times the catch at (a low-pass
+        below ~25 Hz moves the surge minimum by 5–30 ms); :func:`rowbayes.strokes.segment`
+        anti-aliases the curves itself.
+    lever_arm : (float, float)
+        Sensor position (forward, up) relative to the pitch axis [m], if known.
+
+    Returns
+    -------
+    HullSignals
+        With ``report`` keys: ``n_raw``, ``fs``, ``duration_s``, ``gap_samples``,
+        ``max_gap_s``, ``saturated_samples``, ``bias_found``, ``gyro_bias``,
+        ``still_samples``, ``clipped`` (per channel ax..gz), ``mount`` (``estimated`` or
+        ``given``, ``rpy_deg``, ``anisotropy``, ``forward_asymmetry``), ``orientation``,
+        ``crossover_hz``, ``lowpass_hz``, ``lever_arm``.
+    """
+    t_raw = np.asarray(t, dtype=float)
+    raw = np.hstack([np.asarray(acc, dtype=float), np.asarray(gyro, dtype=float)])
+    if raw.shape != (t_raw.size, 6):
+        raise ValueError(f"acc and gyro must have shape ({t_raw.size}, 3), got {raw.shape}")
+    report: dict = {"n_raw": int(t_raw.size), "fs": float(fs)}
+
+    # 1. Resample; keep track of which samples are interpolated across gaps or saturated.
+    sat_raw = saturation_mask(raw[:, :3], acc_range) | saturation_mask(raw[:, 3:], gyro_range)
+    t_u, X = resample_uniform(t_raw, np.column_stack([raw, sat_raw]), fs)
+    finite = np.isfinite(t_raw) & np.all(np.isfinite(raw), axis=1)
+    gap = gap_mask(t_raw[finite], t_u, max_gap)
+    saturated = X[:, 6] > 0
+    acc_u, gyro_u = X[:, :3], X[:, 3:6]
+    spacing = np.diff(np.unique(t_raw[finite]))
+    report |= {
+        "duration_s": float(t_u[-1] - t_u[0]),
+        "gap_samples": int(gap.sum()),
+        "max_gap_s": float(spacing.max()) if spacing.size else 0.0,
+        "saturated_samples": int(saturated.sum()),
+    }
+
+    # 2. Gyro bias from rest, where there is any.
+    sb = static_bias(t_u, acc_u, gyro_u)
+    gyro_u = gyro_u - sb.gyro_bias
+    report |= {
+        "bias_found": sb.found,
+        "gyro_bias": sb.gyro_bias.tolist(),
+        "still_samples": int(sb.still.sum()),
+    }
+
+    # 3. Robust clipping of spikes.
+    imu = np.concatenate([acc_u, gyro_u], axis=1)
+    clipped = clip_outliers(imu, clip_k)
+    n_clip = np.sum(clipped != imu, axis=0)
+    report["clipped"] = dict(
+        zip(("ax", "ay", "az", "gx", "gy", "gz"), n_clip.tolist(), strict=True)
+    )
+    acc_u, gyro_u = clipped[:, :3], clipped[:, 3:]
+
+    # 4. Mounting rotation; at rest the accelerometer is a cleaner up reference than the mean.
+    if R is None:
+        up = sb.acc_mean if sb.found else None
+        R, info = _alignment(acc_u, fs, up=up, forward=forward)
+        report["mount"] = {"estimated": True, **info}
+    else:
+        R = np.asarray(R, dtype=float)
+        report["mount"] = {"estimated": False}
+    report["mount"]["rpy_deg"] = _rpy(R)
+
+    # 5.-7. Orientation, gravity removal, hull-frame channels.
+    hm = to_hull(
+        acc_u,
+        gyro_u,
+        R,
+        fs,
+        method=orientation_method,
+        crossover_hz=crossover_hz,
+        lever_arm=lever_arm,
+    )
+    out = [hm.surge_acc, hm.pitch, hm.pitch_rate, hm.roll, hm.roll_rate]
+    if lowpass_hz is not None:
+        out = list(zero_phase_lowpass(np.stack(out), fs, lowpass_hz, order=4, axis=1))
+    report |= {
+        "orientation": orientation_method,
+        "crossover_hz": float(crossover_hz),
+        "lowpass_hz": lowpass_hz,
+        "lever_arm": tuple(lever_arm),
+    }
+    return HullSignals(
+        t=t_u,
+        fs=float(fs),
+        surge_acc=out[0],
+        pitch=out[1],
+        pitch_rate=out[2],
+        roll=out[3],
+        roll_rate=out[4],
+        gap=gap,
+        saturated=saturated,
+        R=R,
+        report=report,
+    )
