@@ -32,6 +32,10 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], force: bool = 
     os.close(fd)
     try:
         write(Path(tmp))
+        # mkstemp creates 0600; give the result the permissions a plain open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

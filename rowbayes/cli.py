@@ -110,6 +110,20 @@ def _cmd_figures(args) -> int:
     return 0
 
 
+def _demo_inputs() -> list[Path]:
+    """The sample files shipped in data/ (see data/make_samples.py)."""
+    data = Path(__file__).resolve().parents[1] / "data"
+    files = [data / "synthetic_session_A01.csv", data / "rowingdata" / "quiske_per_stroke_new.csv"]
+    missing = [f for f in files if not f.exists()]
+    if missing:
+        raise InputError(
+            "demo sample missing",
+            path=missing[0],
+            fix="run `python data/make_samples.py` from the repository root",
+        )
+    return files
+
+
 def _cmd_demo(args) -> int:
     import jax
     import pandas as pd
@@ -153,6 +167,28 @@ def _cmd_demo(args) -> int:
     imu = corrupt_imu(jax.random.key(7), synthetic_imu(simulate(p, 60.0, 0.01), p), SEED_MOCK_REAL)
     write_table(pd.DataFrame(imu), out / "synthetic_session_mock_real.csv", force=True)
     print(f"synthetic mock-real IMU session: {out / 'synthetic_session_mock_real.csv'}")
+
+    # analyze: the shipped synthetic session and the real Quiske export
+    from .pipeline import analyze_file
+
+    frames = []
+    for path in _demo_inputs():
+        df, report = analyze_file(path)
+        frames.append(df)
+        print(
+            f"[analyze] {path.name}: {report['strokes']} strokes, "
+            f"{report.get('flag_no_finish', 0)} without a detected finish"
+        )
+    table = pd.concat(frames, ignore_index=True)
+    write_table(table, out / "features.csv", force=True)
+    cols = [
+        "stroke_rate_spm",
+        "drive_fraction",
+        "check_area",
+        "recovery_pitch_rate_rms",
+        "gps_speed",
+    ]
+    print(table.groupby("session_id")[cols].median().to_string(float_format=lambda x: f"{x:.4g}"))
     return 0
 
 

@@ -123,3 +123,14 @@ def test_help_for_every_subcommand(capsys):
             main([cmd, "--help"])
         assert exc.value.code == 0
         assert "usage: rowbayes" in capsys.readouterr().out
+
+
+def test_demo_runs_end_to_end(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    assert len(list((out / "figures" / "8plus").glob("*.png"))) == 8
+    feats = pd.read_csv(out / "features.csv")
+    assert set(feats.session_id) == {"synthetic_session_A01", "quiske_per_stroke_new"}
+    summary = pd.read_csv(out / "steady_state_summary.csv")
+    assert list(summary.preset) == ["seed", "8+"]
+    assert main(["demo", "--out", str(out)]) == 2  # not empty: needs --force

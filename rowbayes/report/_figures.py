@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import jax
@@ -76,15 +74,10 @@ def _steady_slice(n: int, frac: float = 0.35) -> slice:
 
 def _save(fig, path: Path) -> None:
     """Write atomically: a figure is either complete or absent."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.tight_layout()
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from .._atomic import atomic_write
+
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), force=True)
 
 
 def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:

@@ -1,0 +1,23 @@
+"""The sample data shipped in data/ is what data/make_samples.py generates."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+DATA = Path(__file__).parents[1] / "data"
+
+
+def test_synthetic_session_regenerates():
+    spec = importlib.util.spec_from_file_location("make_samples", DATA / "make_samples.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    fresh = mod.synthetic_session()
+    shipped = pd.read_csv(DATA / "synthetic_session_A01.csv")
+    assert list(shipped.columns) == ["t", "ax", "ay", "az", "gx", "gy", "gz"]
+    np.testing.assert_allclose(shipped.to_numpy(), fresh.to_numpy(), atol=2e-6)
+
+
+def test_real_sample_keeps_its_licence():
+    assert (DATA / "rowingdata" / "LICENSE").read_text().startswith("MIT")
