@@ -28,8 +28,9 @@ def forward_asymmetry(x, q: float = 0.02) -> float:
 
     Negative when the lower tail is the longer one. A rowing hull decelerates harder at the
     catch than it ever accelerates in the drive: on-water boat-acceleration curves (Quiske,
-    ``tests/data/rowingdata``, 139 of 139 strokes at 18–38 spm; a single at 32 spm, −9.8 vs
-    +4.0 m/s², shared/REFERENCE.md) and the ``8+`` preset all give a negative value, so a
+    ``tests/data/rowingdata/quiske_per_stroke_new.csv``: −0.14 over its 139 strokes at 18–38
+    spm, negative for 138 of them singly; a single at 32 spm reaches −9.8 vs +4.0 m/s²,
+    shared/REFERENCE.md) and the ``8+`` preset at 20–44 spm all give a negative value, so a
     positive one means the forward axis points to the stern.
 
     Parameters
@@ -90,9 +91,10 @@ def mount_alignment(
        the stroke's surge acceleration (±3–10 m/s²) dominates sway and yaw.
     3. **Its sign**: the catch check is the deepest excursion of a rowing hull's acceleration,
        so the forward axis is the one along which the acceleration's lower tail is the longer
-       (:func:`forward_asymmetry` < 0). This is a fact about real boats and the ``8+`` preset;
-       the ``seed`` preset at low rates or short drives violates it (its drive peak outgrows
-       the catch), so pass ``forward`` when the mounting direction is known.
+       (:func:`forward_asymmetry` < 0). This holds for on-water data and the ``8+`` preset at
+       20–44 spm; the simulator violates it where its drive peak outgrows the catch dip (the
+       ``8+`` preset below ~18 spm, whose slide accelerations scale with the rate squared), so
+       pass ``forward`` when the mounting direction is known.
 
     Parameters
     ----------

@@ -227,7 +227,7 @@ def tilt_complementary(
     filters of the same corner and order, whose magnitudes add up to exactly one, so nothing is
     lost or counted twice and there is no phase lag. The accelerometer side sees the stroke's
     surge acceleration as a tilt of up to ~25°, but that is at the stroke rate and above and
-    the low-pass removes it (by ``(f_c/f)^(2·order)``: ≈ 4e-3 at 16 spm for the defaults); the
+    the low-pass removes it (by ``(f_c/f)^(2·order)``: ≈ 3e-3 at 16 spm for the defaults); the
     gyroscope side drifts with bias and its random walk, which are slow, and the high-pass of
     order 3 (two passes) removes constants, ramps and the integrated random walk. Offline only:
     it uses the future.
@@ -246,8 +246,9 @@ def tilt_complementary(
     order : int
         Butterworth order of each pass.
     gyro_bias : array (3,), optional
-        Subtracted first [rad/s]. The mean roll and pitch rates are removed in any case (both
-        angles are bounded, so the long-run mean of their rates is the bias).
+        Subtracted first [rad/s]. A constant roll/pitch-rate bias is removed in any case: the
+        ramp it puts into ∫rate is fitted against the accelerometer tilt (both angles are
+        bounded, so a long-run trend of ∫rate can only be bias).
 
     Returns
     -------
@@ -258,7 +259,9 @@ def tilt_complementary(
     The rates are converted to Euler-angle rates with the first-pass angles,
     φ̇ = p + (q sin φ + r cos φ) tan θ', θ̇' = q cos φ − r sin φ (θ' the aerospace pitch = −θ),
     so that yawing (turns) does not leak into roll and pitch; then the filter runs again.
-    Large angles (> ~20°) need :func:`orientation` instead.
+    Large angles (> ~20°) need :func:`orientation` instead. The low-pass runs on block means at
+    100 × ``crossover_hz`` and is interpolated back, which changes nothing below the crossover
+    and keeps the filter ~40 ms per hour of 100 Hz data.
     """
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)

@@ -111,12 +111,14 @@ def gap_mask(t, t_u, max_gap: float) -> np.ndarray:
     Returns
     -------
     bool array (m,)
-        True where ``t_u`` lies inside an original interval longer than ``max_gap``.
+        True where ``t_u`` lies strictly inside an original interval longer than ``max_gap``.
     """
     t = np.unique(np.asarray(t, dtype=float)[np.isfinite(t)])
     t_u = np.asarray(t_u, dtype=float)
     j = np.clip(np.searchsorted(t, t_u, side="right"), 1, t.size - 1)
-    return (t[j] - t[j - 1]) > max_gap
+    # A uniform sample on (or within rounding of) an original one is measured, not bridged.
+    eps = 1e-6 * max_gap
+    return ((t[j] - t[j - 1]) > max_gap) & (t_u - t[j - 1] > eps) & (t[j] - t_u > eps)
 
 
 def saturation_mask(x, limit: float | None = None, min_run: int = 3) -> np.ndarray:

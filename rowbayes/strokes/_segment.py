@@ -216,16 +216,31 @@ def _running_mean(a: np.ndarray, half: int, block: np.ndarray | None = None) -> 
     return (csum[hi] - csum[lo]) / (hi - lo)[:, None]
 
 
-def _rate_blocks(i_c: np.ndarray, jump: float = 0.08) -> np.ndarray:
-    """Label runs of strokes at one rate: a new block starts where the (5-stroke median)
-    period changes by more than ``jump`` from one stroke to the next."""
-    if i_c.size < 3:
-        return np.zeros(i_c.size, dtype=np.int64)
-    period = median_filter(np.diff(i_c).astype(float), size=5, mode="nearest")
-    step = np.abs(np.diff(np.log(period))) > np.log1p(jump)
-    # Stroke k + 1 starts the period diff[k]; labels per catch, the last one joins its stroke.
-    lab = np.concatenate([[0], np.cumsum(step)])
-    return np.concatenate([lab, lab[-1:]])
+def _rate_blocks(i_c: np.ndarray, jump: float = 0.08, n: int = 5) -> np.ndarray:
+    """Label runs of strokes at one rate (a non-decreasing label per catch).
+
+    Catch k is a candidate step where the median of the ``n`` periods after it differs from the
+    median of the ``n`` before it by more than ``jump`` (relative): rough catches scatter by
+    tens of ms, so single periods are not trusted. Medians mark a run of neighbouring
+    candidates around each step; the step is the one whose own last and first periods sit
+    closest to the medians before and after it.
+    """
+    m = i_c.size
+    if m < 2 * n + 1:
+        return np.zeros(m, dtype=np.int64)
+    logp = np.log(np.diff(i_c).astype(float))  # logp[k]: catch k to k + 1
+    pad = np.concatenate([np.full(n, logp[0]), logp, np.full(n, logp[-1])])
+    win = sliding_window_view(pad, n)  # win[j] = pad[j : j + n]
+    k = np.arange(m)
+    before = np.median(win[k], axis=1)  # periods k - n .. k - 1
+    after = np.median(win[k + n], axis=1)  # periods k .. k + n - 1
+    cand = np.abs(after - before) > np.log1p(jump)
+    fit = np.abs(pad[k + n - 1] - before) + np.abs(pad[np.minimum(k + n, pad.size - 1)] - after)
+    step = np.zeros(m, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], cand.astype(np.int8), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):  # one per rate change
+        step[start + np.argmin(fit[start:stop])] = True
+    return np.cumsum(step)
 
 
 def _align_to_template(
@@ -282,7 +297,14 @@ def _align_to_template(
     # Event template on the original scale (levels matter for a minimum).
     tmpl = _running_mean(views[rows, j], n_event, block)
     h = max(2, int(round(0.08 * fs)))
-    fi = i_c + lag + np.clip(frac, -0.5, 0.5) + (_catch_event(tmpl, before, K, h) - before)
+    event = _catch_event(tmpl, before, K, h) - before
+    # Neighbouring templates share ~all their strokes, yet template noise can tip the break
+    # between two near-equal fits; the catch's place in the stroke changes only with technique,
+    # so take the running median of it within each rate block.
+    for b in np.unique(block):
+        sel = block == b
+        event[sel] = median_filter(event[sel], size=2 * n_event + 1, mode="nearest")
+    fi = i_c + lag + np.clip(frac, -0.5, 0.5) + event
     # The catch where the rate steps ends a stroke of one rate and starts one of the other, so
     # its window matches neither block's template; time it on its own window instead.
     first = np.flatnonzero(np.diff(block) != 0) + 1
@@ -391,6 +413,7 @@ def detect_finishes(
     search: tuple[float, float] = (0.2, 0.75),
     half_window: float = 0.15,
     tolerance: float = 0.04,
+    min_contrast: float = 2.5,
     default_fraction: float = 0.45,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Finish time (end of the drive) of each stroke between consecutive catches.
@@ -404,9 +427,11 @@ def detect_finishes(
        (the median sign of these), and their running median over 11 strokes is the reference
        drive fraction.
     2. Each stroke's largest signed jump within ±0.08 of its reference.
-    3. The finish is *found* when that jump has the session's sign, is at least half the
-       running median jump, and lies within ``tolerance`` of the reference; otherwise the
-       stroke gets the reference fraction and ``found`` is False.
+    3. The finish is *found* when the stroke's largest ``|J|`` stands out of its search window
+       (≥ ``min_contrast`` × its median ``|J|``: a smooth stroke gives ~1.3, a jump 3–10), its
+       jump has the session's sign, is at least half the running median jump, and lies within
+       ``tolerance`` of the reference; otherwise the stroke gets the reference fraction and
+       ``found`` is False.
 
     Parameters
     ----------
@@ -424,13 +449,16 @@ def detect_finishes(
         Length of each one-sided line fit [s].
     tolerance : float
         Largest distance of a found finish from the running median drive fraction [-].
+    min_contrast : float
+        Smallest ratio of the largest to the median ``|J|`` of a stroke's search window [-].
     default_fraction : float
         Drive fraction where no stroke nearby gives one [-].
 
     Returns
     -------
     finish : array (k - 1,)
-        Finish times [s].
+        Finish times [s]; where not found, at the running median drive fraction of the found
+        ones, or ``default_fraction`` if there are none.
     found : bool array (k - 1,)
     """
     t = np.asarray(t, dtype=float)
@@ -458,20 +486,24 @@ def detect_finishes(
         delta = np.where(curv < 0, 0.5 * (a0 - a2) / np.where(curv < 0, curv, -1.0), 0.0)
         # The break at position p lies between samples p - 1 and p.
         t_break = t[0] + (pos[rows, j] + np.clip(delta, -0.5, 0.5) - 0.5) / fs
-        return (t_break - c[:-1]) / T, J[rows, j]
+        typical = np.nanmedian(np.where(np.isfinite(A), np.abs(J), np.nan), axis=1)
+        return (t_break - c[:-1]) / T, J[rows, j], a1 / np.maximum(typical, 1e-300)
 
-    frac, jump = scan(np.full(T.size, search[0]), np.full(T.size, search[1]), None)
+    frac, jump, contrast = scan(np.full(T.size, search[0]), np.full(T.size, search[1]), None)
     sign = 1.0 if np.median(jump) >= 0 else -1.0
     ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
-    frac, jump = scan(np.clip(ref - 0.08, *search), np.clip(ref + 0.08, *search), sign)
+    frac, jump, _ = scan(np.clip(ref - 0.08, *search), np.clip(ref + 0.08, *search), sign)
     ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
     size = sign * jump
     found = (
-        (size > 0)
+        (contrast >= min_contrast)
+        & (size > 0)
         & (size >= 0.5 * median_filter(size, size=11, mode="nearest"))
         & (np.abs(frac - ref) <= tolerance)
     )
-    return c[:-1] + np.where(found, frac, ref) * T, found
+    # Strokes without a finish get the running median of the found ones (or the default).
+    fill = _running_median(frac, found, default_fraction)
+    return c[:-1] + np.where(found, frac, fill) * T, found
 
 
 def _running_median(frac: np.ndarray, found: np.ndarray, default: float) -> np.ndarray:
@@ -539,7 +571,6 @@ def segment(
     Returns
     -------
     StrokeSet
-        ``covariates`` also holds ``finish_found`` (1.0 / 0.0) per stroke.
     """
     t = np.asarray(t, dtype=float)
     chans = np.column_stack([np.asarray(v, dtype=float) for v in (surge_acc, pitch, pitch_rate)])
@@ -600,7 +631,7 @@ def segment(
     else:
         curves = np.stack([np.interp(tq, t, chans[:, j]) for j in range(3)], axis=-1)
 
-    covs = {"finish_found": found.astype(float)}
+    covs = {}
     for name, v in (covariates or {}).items():
         v = np.asarray(v, dtype=float)
         fin = np.isfinite(v)
