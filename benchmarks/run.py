@@ -257,6 +257,40 @@ def measure_pipeline(cfg: Config) -> str:
     )
 
 
+def measure_cohort_fit(cfg: Config) -> str:
+    """The seed cohort (36 athletes, ~19 strokes each, mock-real noise): hierarchical NUTS
+    (4 chains) vs the seed's least-squares SysID of one athlete (max_nfev=6)."""
+    import pandas as pd
+    import seed_listing as seed
+
+    from rowbayes.infer import fit_table, load_model_spec
+
+    root = Path(__file__).resolve().parents[1]
+    table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
+    spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
+    draws = 100 if cfg.min_time < 1.0 else 500
+    t0 = time.perf_counter()
+    fit = fit_table(table, spec, chains=4, draws=draws, warmup=draws, seed=0, progress=False)
+    ours = time.perf_counter() - t0
+    g = fit.gate
+    ess_s = g.min_ess_bulk / ours
+
+    mp = seed.run_all_multibody_params()
+    out = seed.simulate_multibody(mp, t_end=18.0, dt=4e-3)
+    real = seed._mock_real_imu(out["imu"], seed=7)
+    t0 = time.perf_counter()
+    seed.seed_sysid(real, mp)
+    theirs = time.perf_counter() - t0
+    return (
+        f"seed cohort, 36 athletes x ~19 strokes: rowbayes NUTS 4 chains x {draws} draws "
+        f"(+{draws} warmup) {ours:.1f} s incl. compile, gate {'passed' if g.passed else 'FAILED'}"
+        f" (max R-hat {g.max_rhat:.3f}, min bulk ESS {g.min_ess_bulk:.0f}, "
+        f"{g.n_divergent} divergences), {ess_s:.2f} min-ESS/s; seed least_squares SysID of ONE "
+        f"athlete (max_nfev=6, point estimate) {theirs:.1f} s; target cohort <= one seed fit: "
+        f"{'met' if ours <= theirs else 'NOT met'}, ratio={theirs / ours:.3f}"
+    )
+
+
 @dataclass(frozen=True)
 class Measure:
     name: str
@@ -272,6 +306,7 @@ MEASURES: list[Measure] = [
     ),
     Measure("peer_8plus", measure_peer_eight),
     Measure("pipeline", measure_pipeline),
+    Measure("cohort_fit", measure_cohort_fit),
 ]
 
 

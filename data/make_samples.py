@@ -5,6 +5,13 @@
 - ``synthetic_session_A01.csv``: two minutes of hull IMU at 100 Hz (seed CSV schema: t [s],
   ax, ay, az [m/s²], gx, gy, gz [rad/s]; FLU sensor frame, az ≈ +9.81 at rest) from the
   calibrated ``8+`` preset, with the seed's mock-real corruption (PRNG key 7).
+- ``seed_cohort_features.csv`` and ``seed_cohort_truth.csv``: the seed's cohort of
+  rowing_advanced_models.py — 36 athletes, 6 recovery blends (0…1) × 6 α values (1.2…3.4),
+  stroke rate N(30, 1) spm and F_peak × (1 + N(0, 0.05)) per athlete — each a 50 s hull-IMU
+  session of the seed preset (run_all's thrust, blend recovery) with the advanced listing's
+  mock-real noise (σ_a 0.25 m/s², σ_g 0.018 rad/s, fixed biases, random walks), analysed by
+  ``rowbayes.pipeline`` (strokes after the first 10 s). The truth table holds each athlete's
+  simulator parameters.
 - ``rowingdata/``: a real Quiske export copied from rowingdata (MIT, with its LICENSE).
 """
 
@@ -30,6 +37,73 @@ def synthetic_session():
     return pd.DataFrame({k: np.round(np.asarray(v), 6) for k, v in imu.items()})
 
 
+COHORT = HERE / "seed_cohort_features.csv"
+TRUTH = HERE / "seed_cohort_truth.csv"
+#: rowing_advanced_models.py's _mock_real_imu: fixed biases, random walks, white noise.
+ADVANCED_MOCK_REAL = dict(
+    accel_noise=0.25,
+    gyro_noise=0.018,
+    accel_bias_sd=0.0,
+    gyro_bias_sd=0.0,
+    accel_rw=0.008,
+    gyro_rw=0.00035,
+    channels=("ax", "az", "gy"),
+)
+_BIASES = {"ax": 0.12, "az": -0.08, "gy": 0.004}
+
+
+def seed_cohort(seconds: float = 50.0):
+    """The seed's 36-athlete cohort, analysed: (features table, truth table)."""
+    import tempfile
+
+    import jax
+    import numpy as np
+    import pandas as pd
+
+    from rowbayes.pipeline import analyze_file
+    from rowbayes.sim import Corruption, corrupt_imu, preset, simulate, synthetic_imu
+
+    rows, frames = [], []
+    blends, alphas = np.linspace(0.0, 1.0, 6), np.linspace(1.2, 3.4, 6)
+    k = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for b in blends:
+            for a in alphas:
+                k += 1
+                rng = np.random.default_rng(1000 + k)
+                rate = 30.0 + rng.normal(0.0, 1.0)
+                scale = 1.0 + 0.05 * rng.normal()
+                p = preset(
+                    "seed",
+                    F_peak=3200.0 * scale,
+                    beta_a=2.6,
+                    beta_b=3.2,
+                    recovery_shape="blend",
+                    recovery_blend=float(b),
+                    alpha=float(a),
+                    stroke_rate_spm=rate,
+                )
+                imu = synthetic_imu(simulate(p, seconds, 0.01), p)
+                imu = corrupt_imu(jax.random.key(2000 + k), imu, Corruption(**ADVANCED_MOCK_REAL))
+                for ch, bias in _BIASES.items():
+                    imu[ch] = imu[ch] + bias
+                aid = f"A{k:02d}"
+                path = Path(tmp) / f"{aid}_session.csv"
+                pd.DataFrame(imu).to_csv(path, index=False)
+                df, _ = analyze_file(path)
+                frames.append(df[df.t_start >= 10.0])
+                rows.append(
+                    {
+                        "athlete_id": aid,
+                        "recovery_blend": float(b),
+                        "alpha": float(a),
+                        "stroke_rate_spm": rate,
+                        "thrust_scale": scale,
+                    }
+                )
+    return pd.concat(frames, ignore_index=True), pd.DataFrame(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--force", action="store_true", help="overwrite existing files")
@@ -41,6 +115,10 @@ def main(argv=None) -> int:
 
     write_table(synthetic_session(), SESSION, force=args.force)
     print(f"wrote {SESSION}")
+    features, truth = seed_cohort()
+    write_table(features.round(8), COHORT, force=args.force)
+    write_table(truth, TRUTH, force=args.force)
+    print(f"wrote {COHORT} ({len(features)} strokes) and {TRUTH}")
     return 0
 
 

@@ -15,11 +15,13 @@ from ._errors import InputError
 __all__ = ["main"]
 
 EXIT_USAGE = 2
+EXIT_GATE = 3  # --strict and the diagnostics gate failed
 
 
 def _configure_jax(host_devices: int | None = None) -> None:
     """Global JAX/NumPyro settings, made here and in tests/conftest.py only (never at import)."""
-    n = host_devices or min(os.cpu_count() or 1, 4)
+    # at least 4 host devices so 4 NUTS chains run in parallel even on 2 cores
+    n = host_devices or min(max(os.cpu_count() or 1, 4), 8)
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
@@ -217,6 +219,82 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _fit_inputs(paths: list[str]):
+    """A features table from the inputs: feature tables as they are, sensor files analysed."""
+    import pandas as pd
+
+    from .pipeline import analyze_file
+
+    frames, files = [], []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            files += sorted(f for f in p.iterdir() if f.is_file() and not f.name.startswith("."))
+        elif not p.exists():
+            raise InputError("input not found", path=p)
+        else:
+            files.append(p)
+    for f in files:
+        table = None
+        if f.suffix.lower() in (".csv", ".parquet", ".pq"):
+            try:
+                head = pd.read_parquet(f) if f.suffix.lower() != ".csv" else pd.read_csv(f, nrows=5)
+            except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError):
+                head = None
+            if head is not None and "athlete_id" in head.columns:
+                table = pd.read_csv(f) if f.suffix.lower() == ".csv" else head
+        if table is None:
+            table, report = analyze_file(f)
+            print(f"analysed {f}: {report['strokes']} strokes", file=sys.stderr)
+        frames.append(table)
+    if not frames:
+        raise InputError("no input files", fix="give a features table, sensor files or a folder")
+    return pd.concat(frames, ignore_index=True), ", ".join(str(f) for f in files)
+
+
+def _cmd_fit(args) -> int:
+    from .infer import fit_table, format_gate, load_model_spec, save_datatree
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise InputError("output exists", path=out, fix="pass --force to overwrite it")
+    spec = load_model_spec(args.model)
+    table, source = _fit_inputs(args.inputs)
+    fit = fit_table(
+        table,
+        spec,
+        method=args.method,
+        chains=args.chains,
+        draws=args.draws,
+        warmup=args.warmup,
+        seed=args.seed,
+        progress=not args.quiet,
+        source=source,
+        holdout_every=args.holdout_every,
+    )
+    save_datatree(fit.tree, out, force=args.force)
+    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk", "prior_dominated"]
+    summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
+    summary["prior_dominated"] = summary["prior_dominated"].map(
+        {True: "PRIOR-DOMINATED", False: ""}
+    )
+    print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(format_gate(fit.gate), file=sys.stderr)
+    print(
+        f"wrote {out} ({args.method}, {fit.data.n_athletes} athletes, "
+        f"{fit.data.n_strokes} strokes)",
+        file=sys.stderr,
+    )
+    if args.strict and not fit.gate.passed:
+        print(
+            "rowbayes: error: diagnostics gate failed and --strict is set "
+            f"(the posterior is saved in {out} with the gate recorded)",
+            file=sys.stderr,
+        )
+        return EXIT_GATE
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
@@ -305,6 +383,36 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, help="output .csv or .parquet")
     a.add_argument("--force", action="store_true", help="overwrite an existing output")
     a.set_defaults(func=_cmd_analyze)
+
+    fp = sub.add_parser(
+        "fit",
+        help="fit a hierarchical model to per-stroke features",
+        description="Fit a models/*.toml model to a features table from `rowbayes analyze` (or "
+        "to IMU files / a folder, analysed first) and write an ArviZ DataTree (NetCDF) with "
+        "posterior, sample_stats, observed_data, posterior_predictive, log_likelihood and prior. "
+        "Prints a per-athlete summary and the diagnostics gate.",
+    )
+    fp.add_argument("inputs", nargs="+", metavar="INPUT")
+    fp.add_argument("--model", required=True, help="model config, e.g. models/seed_hull_imu.toml")
+    fp.add_argument("--out", required=True, help="output posterior .nc")
+    fp.add_argument("--method", choices=("nuts", "svi", "map"), default="nuts")
+    fp.add_argument("--chains", type=int, default=4)
+    fp.add_argument("--draws", type=int, default=1000)
+    fp.add_argument("--warmup", type=int, default=1000)
+    fp.add_argument("--seed", type=int, default=0)
+    fp.add_argument(
+        "--holdout-every",
+        type=int,
+        default=0,
+        metavar="K",
+        help="leave every K-th stroke out of the fit for predictive checks",
+    )
+    fp.add_argument(
+        "--strict", action="store_true", help="exit with status 3 when the diagnostics gate fails"
+    )
+    fp.add_argument("--quiet", action="store_true", help="no progress bars")
+    fp.add_argument("--force", action="store_true", help="overwrite an existing output")
+    fp.set_defaults(func=_cmd_fit)
 
     d = sub.add_parser(
         "demo",

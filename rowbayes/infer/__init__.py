@@ -4,6 +4,10 @@ diagnostics."""
 from ._config import ModelSpec as ModelSpec
 from ._config import load_model_spec as load_model_spec
 from ._config import parse_model_spec as parse_model_spec
+from ._diagnostics import GateReport as GateReport
+from ._diagnostics import check_convergence as check_convergence
+from ._diagnostics import format_gate as format_gate
+from ._diagnostics import summary_table as summary_table
 from ._fit import FitResult as FitResult
 from ._fit import fit_nuts as fit_nuts
 from ._fit import fit_svi as fit_svi
@@ -13,3 +17,11 @@ from ._model import CohortData as CohortData
 from ._model import cohort_data as cohort_data
 from ._model import predict_features as predict_features
 from ._model import rowing_model as rowing_model
+from ._posterior import load_datatree as load_datatree
+from ._posterior import save_datatree as save_datatree
+from ._run import METHODS as METHODS
+from ._run import Fit as Fit
+from ._run import fit_table as fit_table
+from ._run import parameter_names as parameter_names
+from ._sysid import SysIdEstimate as SysIdEstimate
+from ._sysid import fit_sysid as fit_sysid

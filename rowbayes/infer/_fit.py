@@ -118,10 +118,13 @@ def fit_svi(
     key = jax.random.key(seed)
     k_run, k_draw, k_ppc = jax.random.split(key, 3)
     res = svi.run(k_run, steps, data, spec, obs=data.obs_filled(), progress_bar=progress)
-    flat = Predictive(rowing_model, guide=guide, params=res.params, num_samples=draws)(
+    # latent draws from the guide, then the model's deterministic sites (the natural-scale
+    # parameters) for each of them
+    latent = guide.sample_posterior(k_draw, res.params, sample_shape=(draws,))
+    sites = [*latent, *(p.name for p in spec.inferred)]
+    flat = Predictive(rowing_model, posterior_samples=latent, return_sites=sites)(
         k_draw, data, spec, obs=None
     )
-    flat = {k: v for k, v in flat.items() if k != "obs"}
     samples = _group(flat, 1)
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, 1)
     stats = {"elbo_loss": np.asarray(res.losses)}

@@ -96,6 +96,13 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     stroke_pair = stroke_pair.ravel()
     pair_rate = np.array([rate[stroke_pair == k].mean() for k in range(len(pairs))])
     mask = np.isfinite(obs)
+    empty = [f for f, m in zip(spec.features, mask.T, strict=True) if not m.any()]
+    if empty:
+        raise InputError(
+            f"model {spec.name!r} observes {', '.join(empty)}, but no stroke has a value",
+            path=source,
+            fix="choose a model whose features the sensors provide",
+        )
     med = np.nanmedian(obs, axis=0)
     mad = 1.4826 * np.nanmedian(np.abs(obs - med), axis=0)
     scale = np.where(np.isfinite(mad) & (mad > 0), mad, np.nanstd(obs, axis=0))

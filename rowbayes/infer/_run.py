@@ -1,0 +1,151 @@
+"""Fit a features table with a model config: the stages ``rowbayes fit`` runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+import pandas as pd
+
+from ._config import ModelSpec
+from ._diagnostics import GateReport, check_convergence, record_gate, summary_table
+from ._fit import fit_nuts, fit_svi
+from ._model import CohortData, cohort_data, param_values
+from ._posterior import to_datatree_from_samples
+from ._sysid import fit_sysid
+
+__all__ = ["Fit", "fit_table", "parameter_names", "METHODS"]
+
+METHODS = ("nuts", "svi", "map")
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A finished fit: the posterior tree, its diagnostics gate and the summary table."""
+
+    tree: object
+    gate: GateReport
+    summary: pd.DataFrame
+    data: CohortData
+
+
+def parameter_names(spec: ModelSpec) -> list[str]:
+    """Posterior variables a user reads: per-athlete parameters, then population ones."""
+    per = [p.name for p in spec.parameters if p.level == "athlete"]
+    pooled = [p.name for p in spec.parameters if p.level == "pooled"]
+    hyper = [
+        f"{p.name}_{k}" for p in spec.parameters if p.level == "athlete" for k in ("loc", "scale")
+    ]
+    return per + pooled + hyper
+
+
+def _dims(spec: ModelSpec) -> dict:
+    dims = {"obs": ["stroke", "feature"], "noise": ["feature"], "mu_pair": ["pair", "feature"]}
+    for p in spec.parameters:
+        if p.level == "athlete":
+            dims[p.name] = ["athlete"]
+            dims[f"{p.name}_z"] = ["athlete"]
+    return dims
+
+
+def fit_table(
+    table: pd.DataFrame,
+    spec: ModelSpec,
+    *,
+    method: str = "nuts",
+    chains: int = 4,
+    draws: int = 1000,
+    warmup: int = 1000,
+    seed: int = 0,
+    progress: bool = True,
+    source: str = "features table",
+    holdout_every: int = 0,
+) -> Fit:
+    """Features table -> posterior tree with diagnostics, prior draws and posterior predictive.
+
+    ``holdout_every = k > 0`` leaves every k-th stroke out of the likelihood (their cells are
+    masked) so the posterior predictive can be checked on strokes the fit has not seen.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method={method!r} must be one of {', '.join(METHODS)}")
+    data = cohort_data(table, spec, source)
+    fit_data = data
+    held = np.zeros(data.n_strokes, dtype=bool)
+    if holdout_every > 0:
+        held[holdout_every - 1 :: holdout_every] = True
+        fit_data = CohortData(**{**data.__dict__, "mask": data.mask & ~held[:, None]})
+    extra = {
+        "chains": chains,
+        "draws": draws,
+        "warmup": warmup,
+        "seed": seed,
+        "holdout_every": holdout_every,
+        "source": str(source),
+    }
+    sysid = None
+    if method == "nuts":
+        res = fit_nuts(
+            fit_data, spec, chains=chains, draws=draws, warmup=warmup, seed=seed, progress=progress
+        )
+    elif method == "svi":
+        res = fit_svi(fit_data, spec, draws=draws, seed=seed, progress=progress)
+    else:
+        res, sysid = fit_sysid(fit_data, spec, seed=seed)
+    keep = set(parameter_names(spec)) | {k for k in res.samples if k.endswith("_z") or k == "noise"}
+    samples = {k: v for k, v in res.samples.items() if k in keep}
+    tree = to_datatree_from_samples(
+        samples,
+        athlete_ids=data.athlete_ids,
+        feature_names=data.features,
+        obs=data.obs,
+        obs_mask=data.mask,
+        stroke_athlete=np.asarray(data.athlete_ids)[data.stroke_athlete],
+        method=method,
+        sample_stats=res.sample_stats or None,
+        posterior_predictive=None
+        if res.posterior_predictive is None
+        else {"obs": res.posterior_predictive},
+        log_likelihood=res.log_likelihood if res.log_likelihood is not None else False,
+        config=spec.as_dict(),
+        model_name=spec.name,
+        dims=_dims(spec),
+        extra_attrs=extra,
+    )
+    _add_prior(tree, data, spec, seed)
+    if holdout_every > 0:
+        tree.attrs["holdout_strokes"] = int(held.sum())
+        tree["observed_data"] = tree["observed_data"].to_dataset().assign(holdout=("stroke", held))
+    if sysid is not None:
+        tree.attrs["sysid_jacobian_rank"] = ",".join(map(str, sysid.jac_rank))
+    names = [n for n in parameter_names(spec) if n in samples]  # map: no population level
+    gate = check_convergence(tree, names)
+    record_gate(tree, gate)
+    prior = tree["prior"].to_dataset()
+    prior_sd = {k: float(prior[k].std()) for k in names if k in prior}
+    summary = summary_table(tree, names, prob=0.90, prior_sd=prior_sd)
+    return Fit(tree, gate, summary, data)
+
+
+def _add_prior(tree, data: CohortData, spec: ModelSpec, seed: int, draws: int = 400) -> None:
+    """A ``prior`` group: parameter draws from the prior (the parameters alone: no simulator
+    calls), so summaries can say how much narrower than its prior each posterior is."""
+    import xarray as xr
+    from numpyro.handlers import seed as nseed
+    from numpyro.handlers import trace
+
+    def one(key):
+        with trace() as tr, nseed(rng_seed=key):
+            param_values(spec, data.n_athletes)
+        return {k: v["value"] for k, v in tr.items() if v["type"] in ("sample", "deterministic")}
+
+    keys = jax.random.split(jax.random.key(seed + 1), draws)
+    vals = jax.vmap(one)(keys)
+    ds = {}
+    for k, v in vals.items():
+        v = np.asarray(v)[None]
+        if v.ndim == 3:
+            ds[k] = (("chain", "draw", "athlete"), v)
+        elif v.ndim == 2:
+            ds[k] = (("chain", "draw"), v)
+    tree["prior"] = xr.Dataset(ds, coords={"athlete": list(data.athlete_ids)})

@@ -1,0 +1,205 @@
+"""Inference end to end: recovery of known parameters, the diagnostics gate, the posterior file,
+the seed's least-squares path and the fit command."""
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from rowbayes.cli import main
+from rowbayes.infer import (
+    cohort_data,
+    fit_table,
+    load_datatree,
+    load_model_spec,
+    predict_features,
+    prior_predictive,
+    save_datatree,
+)
+
+MODELS = Path(__file__).parents[1] / "models"
+PARAMS = ("alpha", "recovery_blend", "thrust_scale")
+
+
+def _small_spec():
+    """seed_hull_imu with a coarser simulator grid (v_mean within 2e-4) to keep tests quick."""
+    spec = load_model_spec(MODELS / "seed_hull_imu.toml")
+    return dataclasses.replace(spec, n_drive=8, n_recovery=8)
+
+
+def _cohort(spec, n_athletes, n_strokes, seed):
+    """A cohort whose truth is one draw from the prior, its features from the model."""
+    rng = np.random.default_rng(seed)
+    tab = pd.DataFrame(
+        {
+            "athlete_id": np.repeat([f"A{i:02d}" for i in range(n_athletes)], n_strokes),
+            "stroke_rate_spm": 30.0 + rng.normal(0.0, 0.4, n_athletes * n_strokes),
+        }
+    )
+    for f in spec.features:
+        tab[f] = 0.0
+    draw = prior_predictive(jax.random.key(seed), cohort_data(tab, spec), spec, draws=1)
+    obs = np.asarray(draw["obs"][0])
+    for j, f in enumerate(spec.features):
+        tab[f] = obs[:, j]
+    truth = {k: np.asarray(draw[k][0]) for k in PARAMS}
+    return tab, truth
+
+
+@pytest.fixture(scope="module")
+def recovery():
+    spec = _small_spec()
+    tab, truth = _cohort(spec, n_athletes=4, n_strokes=8, seed=3)
+    fit = fit_table(tab, spec, chains=2, draws=200, warmup=200, seed=0, progress=False)
+    return spec, tab, truth, fit
+
+
+def test_posterior_narrows_where_the_fisher_information_says(recovery):
+    """Expected Fisher information of each transformed parameter, I = Σ (∂μ/∂u / σ)² over an
+    athlete's strokes, at the prior median: where I·prior_var ≫ 1 the data must shrink the
+    posterior well below the prior; where ≪ 1 the posterior stays near the prior."""
+    spec, tab, _, fit = recovery
+    data = fit.data
+    sigma = data.feature_scale * 1.0  # noise prior scale: typical σ_f
+    rate = float(np.mean(data.pair_rate))
+    u0 = {p.name: p.loc.loc for p in spec.inferred}
+
+    def mu(u):
+        vals = {
+            "alpha": jnp.exp(u[0]),
+            "recovery_blend": jax.nn.sigmoid(u[1]),
+            "thrust_scale": jnp.exp(u[2]),
+            "beta": 0.15,
+        }
+        return predict_features(vals, rate, spec)
+
+    J = jax.jacfwd(mu)(jnp.array([u0["alpha"], u0["recovery_blend"], u0["thrust_scale"]]))
+    n_per = data.n_strokes / data.n_athletes
+    info = n_per * np.sum((np.asarray(J) / sigma[:, None]) ** 2, axis=0)
+    prior_var = np.array([p.loc.scale**2 + p.scale_prior**2 for p in spec.inferred])
+    ratio = dict(zip(PARAMS, info * prior_var, strict=True))
+    # measured: posterior sd / prior sd of the transformed parameter, median over athletes
+    post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
+    tf = {
+        p.name: (np.log if p.transform == "log" else lambda x: np.log(x / (1 - x)))
+        for p in spec.inferred
+    }
+    shrink = {
+        k: float(
+            np.median(
+                tf[k](post[k].values).reshape(-1, 4).std(axis=0)
+                / tf[k](prior[k].values).reshape(-1, 4).std(axis=0)
+            )
+        )
+        for k in PARAMS
+    }
+    ess = min(fit.gate.min_ess_bulk, 400.0)
+    se = 1 / np.sqrt(2 * ess)  # relative standard error of a posterior sd estimate
+    for k in PARAMS:
+        gaussian = 1 / np.sqrt(1 + ratio[k])  # sd ratio of a Gaussian prior x likelihood
+        if ratio[k] < 0.5:  # uninformed: the posterior stays as wide as the prior
+            assert shrink[k] > gaussian * (1 - 3 * se), (k, ratio[k], shrink[k], gaussian)
+    # the most informed parameter narrows most, and well below its prior
+    most = max(PARAMS, key=ratio.get)
+    assert shrink[most] == min(shrink.values()) and shrink[most] < 0.7, (ratio, shrink)
+    assert ratio["alpha"] < 0.5  # hull IMU features barely see the pitch-drag coefficient
+
+
+def test_posterior_file_round_trip(recovery, tmp_path):
+    spec, _, _, fit = recovery
+    path = save_datatree(fit.tree, tmp_path / "post.nc")
+    dt = load_datatree(path)
+    for g in (
+        "posterior",
+        "sample_stats",
+        "observed_data",
+        "posterior_predictive",
+        "log_likelihood",
+        "prior",
+    ):
+        assert g in dt.children, g
+    post = dt["posterior"].to_dataset()
+    assert list(post["alpha"].dims) == ["chain", "draw", "athlete"]
+    assert list(post["athlete"].values) == list(fit.data.athlete_ids)
+    assert list(dt["observed_data"]["feature"].values) == list(spec.features)
+    assert dt.attrs["model_name"] == "seed_hull_imu" and "gate_passed" in dt.attrs
+    assert "rowbayes_version" in dt.attrs and "config" in dt.attrs
+    np.testing.assert_allclose(post["alpha"].values, fit.tree["posterior"]["alpha"].values)
+
+
+def test_gate_fires_on_a_broken_fit():
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=3, n_strokes=4, seed=5)
+    fit = fit_table(tab, spec, chains=2, draws=20, warmup=5, seed=1, progress=False)
+    assert not fit.gate.passed
+    assert any("R-hat" in p or "ESS" in p for p in fit.gate.problems)
+    assert fit.tree.attrs["gate_passed"] == 0 and fit.tree.attrs["gate_problems"]
+
+
+def test_map_is_the_seeds_least_squares_per_athlete():
+    """The seed's SysID path: per athlete, the optimiser fits the data at least as well as the
+    truth does, and its Gauss–Newton covariance reports what the features cannot identify."""
+    from rowbayes.infer import fit_sysid
+
+    spec = _small_spec()
+    tab, truth = _cohort(spec, n_athletes=3, n_strokes=15, seed=7)
+    data = cohort_data(tab, spec)
+    res, est = fit_sysid(data, spec, bootstrap=3)
+    assert res.samples["alpha"].shape == (1, 3, 3)
+    for a in range(3):
+        rows = data.stroke_athlete == a
+        vals = {k: truth[k][a] for k in PARAMS} | {"beta": 0.15}
+        mu = np.stack([np.asarray(predict_features(vals, r, spec)) for r in data.pair_rate])
+        res_t = np.where(data.mask[rows], (data.obs[rows] - mu[data.stroke_pair[rows]])
+                         / data.feature_scale, 0.0)
+        assert est.cost[a] <= 0.5 * np.sum(res_t**2) * (1 + 1e-6)
+    sd = np.sqrt(np.diagonal(est.gn_cov, axis1=1, axis2=2))
+    prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in spec.inferred])
+    i_alpha = est.names.index("alpha")
+    assert np.all(sd[:, i_alpha] > prior_sd[i_alpha])  # α: not identifiable from these
+    fit = fit_table(tab, spec, method="map", seed=0, progress=False)
+    assert fit.tree.attrs["method"] == "map" and not fit.gate.checked
+
+
+def test_fit_cli(tmp_path, capsys):
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=2, n_strokes=4, seed=9)
+    table = tmp_path / "features.csv"
+    tab.to_csv(table, index=False)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(
+        (MODELS / "seed_hull_imu.toml")
+        .read_text()
+        .replace("n_drive = 16", "n_drive = 8")
+        .replace("n_recovery = 16", "n_recovery = 8")
+    )
+    out = tmp_path / "post.nc"
+    args = [
+        "fit",
+        str(table),
+        "--model",
+        str(cfg),
+        "--out",
+        str(out),
+        "--chains",
+        "2",
+        "--draws",
+        "20",
+        "--warmup",
+        "5",
+        "--quiet",
+    ]
+    assert main([*args, "--strict"]) == 3  # too short to converge: the gate fails loudly
+    captured = capsys.readouterr()
+    assert "DIAGNOSTICS GATE FAILED" in captured.err and out.exists()
+    assert "alpha" in captured.out and "A00" in captured.out
+    assert main(args) == 2  # exists
+    assert "--force" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[model]\npreset = 'seed'\n")
+    assert main(["fit", str(table), "--model", str(bad), "--out", str(tmp_path / "x.nc")]) == 2
+    assert "likelihood.features" in capsys.readouterr().err
