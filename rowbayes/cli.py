@@ -279,6 +279,12 @@ def _cmd_fit(args) -> int:
         {True: "PRIOR-DOMINATED", False: ""}
     )
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    if fit.tree.attrs.get("holdout_strokes", 0) and "posterior_predictive" in fit.tree.children:
+        from .infer import predictive_checks
+
+        checks = predictive_checks(fit.tree)
+        print("\nposterior predictive checks on held-out strokes (90 % intervals):")
+        print(checks.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     print(format_gate(fit.gate), file=sys.stderr)
     print(
         f"wrote {out} ({args.method}, {fit.data.n_athletes} athletes, "

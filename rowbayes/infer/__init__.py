@@ -25,3 +25,4 @@ from ._run import fit_table as fit_table
 from ._run import parameter_names as parameter_names
 from ._sysid import SysIdEstimate as SysIdEstimate
 from ._sysid import fit_sysid as fit_sysid
+from ._checks import predictive_checks as predictive_checks
