@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import imufusion
 import numpy as np
 
-from ._preprocess import block_mean, zero_phase_lowpass
+from ._preprocess import as_imu_arrays, block_mean, zero_phase_lowpass
 
 __all__ = [
     "G",
@@ -159,12 +159,8 @@ def orientation(
     -------
     Orientation
     """
-    t = np.asarray(t, dtype=float)
-    acc = np.asarray(acc, dtype=float)
-    gyro = np.asarray(gyro, dtype=float)
+    t, acc, gyro = as_imu_arrays(t, acc, gyro)
     n = t.size
-    if acc.shape != (n, 3) or gyro.shape != (n, 3):
-        raise ValueError(f"acc and gyro must have shape ({n}, 3), got {acc.shape}, {gyro.shape}")
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float)
     settings = imufusion.AhrsSettings(

@@ -260,6 +260,17 @@ def zero_phase_bandpass(
 
 
 @dataclass(frozen=True)
+def as_imu_arrays(t, acc, gyro) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t`` (n,), ``acc`` and ``gyro`` (n, 3) as float arrays, or a ValueError naming shapes."""
+    t = np.asarray(t, dtype=float)
+    acc = np.asarray(acc, dtype=float)
+    gyro = np.asarray(gyro, dtype=float)
+    n = t.size
+    if acc.shape != (n, 3) or gyro.shape != (n, 3):
+        raise ValueError(f"acc and gyro must have shape ({n}, 3), got {acc.shape}, {gyro.shape}")
+    return t, acc, gyro
+
+
 class StaticBias:
     """Result of :func:`static_bias`.
 
@@ -332,12 +343,8 @@ def static_bias(
     -------
     StaticBias
     """
-    t = np.asarray(t, dtype=float)
-    acc = np.asarray(acc, dtype=float)
-    gyro = np.asarray(gyro, dtype=float)
+    t, acc, gyro = as_imu_arrays(t, acc, gyro)
     n = t.size
-    if acc.shape != (n, 3) or gyro.shape != (n, 3):
-        raise ValueError(f"acc and gyro must have shape ({n}, 3), got {acc.shape}, {gyro.shape}")
     fs = 1.0 / float(np.median(np.diff(t)))
     # Block means at ~4 × lowpass_hz stand in for the low-pass (and make this stage cheap).
     q = max(1, int(fs / (4.0 * lowpass_hz)))
