@@ -259,7 +259,6 @@ def zero_phase_bandpass(
     return _filtfilt(sos, x, fs, low_hz, axis, padtype)
 
 
-@dataclass(frozen=True)
 def as_imu_arrays(t, acc, gyro) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``t`` (n,), ``acc`` and ``gyro`` (n, 3) as float arrays, or a ValueError naming shapes."""
     t = np.asarray(t, dtype=float)
@@ -271,6 +270,7 @@ def as_imu_arrays(t, acc, gyro) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, acc, gyro
 
 
+@dataclass(frozen=True)
 class StaticBias:
     """Result of :func:`static_bias`.
 
