@@ -309,7 +309,6 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     Returns node states (N + 1, 6) = (v, x, E_in, E_drag, E_internal, W_dist) and whether the
     orbit stayed in v > 0, where v|v| = v² and the linearisation holds.
     """
-    n = h.shape[0]
     zero = jnp.zeros_like(c)
     A = jnp.stack([jnp.stack([zero, c], -1), jnp.stack([d, zero], -1)], -2)  # (N, 4, 2, 2)
     eye = jnp.eye(2)[None]
@@ -353,7 +352,7 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
     steps = h[:, None] * jnp.einsum("s,nsj->nj", w, integrands)
     totals = jnp.concatenate([jnp.zeros((1, 5)), jnp.cumsum(steps, axis=0)])
-    valid = (jnp.min(stages[..., 1]) > 0) & (jnp.min(vs) > 0) & (n > 0)
+    valid = (jnp.min(stages[..., 1]) > 0) & (jnp.min(vs) > 0)
     return jnp.concatenate([v_nodes[:, None], totals], axis=1), valid
 
 
