@@ -92,6 +92,20 @@ def csv_rows(text: str, delimiter: str, path: str | Path | None) -> Iterator[tup
         last = reader.line_num
 
 
+def fit_width(row: list[str], width: int, path, line: int, fix: str | None = None) -> list[str]:
+    """``row`` cut to the header's ``width`` fields, or an InputError naming the line.
+
+    Empty trailing fields (a trailing delimiter) are harmless; any other count shifts columns.
+    """
+    if len(row) == width:
+        return row
+    if len(row) > width and all(not c.strip() for c in row[width:]):
+        return row[:width]
+    raise InputError(
+        f"expected {width} fields as in the header, found {len(row)}", path=path, row=line, fix=fix
+    )
+
+
 def locate(lines: Sequence[int] | np.ndarray | None, i: int) -> tuple[int | None, str]:
     """``(row, prefix)`` for the InputError of data row ``i`` (0-based).
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import InputError
-from ._common import G0, csv_rows, decode_text, locate, parse_float_cells, read_bytes
+from ._common import G0, csv_rows, decode_text, fit_width, locate, parse_float_cells, read_bytes
 
 __all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
 
@@ -439,17 +439,7 @@ def _read_csv_slow(lines_txt, h, delim, path, mapping):
             continue
         if row[0].lstrip().startswith("#"):
             continue
-        if len(row) != width:
-            # A trailing delimiter (empty last field) is harmless; anything else shifts columns.
-            if len(row) > width and all(not c.strip() for c in row[width:]):
-                row = row[:width]
-            else:
-                raise InputError(
-                    f"expected {width} fields as in the header, found {len(row)}",
-                    path=path,
-                    row=line,
-                    fix="check the delimiter and quoting of this line",
-                )
+        row = fit_width(row, width, path, line, "check the delimiter and quoting of this line")
         for k, i in enumerate(idx):
             cells[k].append(row[i])
         line_no.append(line)

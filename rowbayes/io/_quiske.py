@@ -24,7 +24,7 @@ from typing import ClassVar
 import numpy as np
 
 from .._errors import InputError
-from ._common import G0, csv_rows, decode_text, parse_float_cells, read_bytes
+from ._common import G0, csv_rows, decode_text, fit_width, parse_float_cells, read_bytes
 
 __all__ = ["QuiskeStrokes", "read_quiske"]
 
@@ -247,16 +247,9 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
         line = rel + 1
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) != width:
-            if len(row) > width and all(not c.strip() for c in row[width:]):
-                row = row[:width]
-            else:
-                raise InputError(
-                    f"expected {width} fields as in the header, found {len(row)}",
-                    path=path_s,
-                    row=line,
-                    fix="check the delimiter and the quotes around the curve fields",
-                )
+        row = fit_width(
+            row, width, path_s, line, "check the delimiter and the quotes around the curve fields"
+        )
         records.append(row)
         lines.append(line)
     if not records:

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from .._errors import InputError
-from ._common import csv_rows, decode_text, parse_float_cells, read_bytes
+from ._common import csv_rows, decode_text, fit_width, parse_float_cells, read_bytes
 
 __all__ = ["read_speedcoach", "SPEEDCOACH_COLUMNS"]
 
@@ -157,11 +157,7 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
             if data:
                 break
             continue
-        if len(r) < width or any(c.strip() for c in r[width:]):
-            raise InputError(
-                f"expected {width} fields as in the header, found {len(r)}", path=path_s, row=ln
-            )
-        data.append((ln, r))
+        data.append((ln, fit_width(r, width, path_s, ln)))
     if not data:
         raise InputError("'Per-Stroke Data:' section has no data rows", path=path_s, row=u_line)
     lines = np.array([ln for ln, _ in data], dtype=np.int64)
