@@ -24,11 +24,21 @@ __all__ = [
     "features_frame",
     "strokes_from_recording",
     "strokes_from_quiske",
-    "ID_COLUMNS",
+    "TABLE_COLUMNS",
 ]
 
-#: Columns of a features table before the features themselves.
-ID_COLUMNS = ("athlete_id", "session_id", "stroke_index", "t_start", "quality")
+#: Columns of a features table, in order.
+TABLE_COLUMNS = (
+    "athlete_id",
+    "session_id",
+    "stroke_index",
+    "t_start",
+    "stroke_rate_spm",
+    "drive_fraction",
+    "quality",
+    *(f for f in FEATURES if f not in ("stroke_rate_spm", "drive_fraction")),
+    "gps_speed",
+)
 _QUISKE_FS = 100.0  # rate at which Quiske's time-normalised curves are laid end to end [Hz]
 
 
@@ -137,46 +147,44 @@ def _concat(sets: list[StrokeSet]) -> StrokeSet:
     )
 
 
+def _table(athlete_id, session_id, t_start, quality, features: dict, gps_speed) -> pd.DataFrame:
+    """A features table in :data:`TABLE_COLUMNS` order; absent features are NaN."""
+    n = len(t_start)
+    nan = np.full(n, np.nan)
+    cols = {
+        "athlete_id": athlete_id,
+        "session_id": session_id,
+        "stroke_index": np.arange(n),
+        "t_start": np.asarray(t_start, dtype=float),
+        "quality": np.asarray(quality, dtype=np.int64),
+        "gps_speed": np.asarray(gps_speed, dtype=float),
+    }
+    cols |= {name: np.asarray(features.get(name, nan), dtype=float) for name in FEATURES}
+    return pd.DataFrame({name: cols[name] for name in TABLE_COLUMNS}, index=pd.RangeIndex(n))
+
+
 def features_frame(strokes: StrokeSet, athlete_id: str, session_id: str) -> pd.DataFrame:
     """One row per stroke: identifiers, timing, quality flags, features and GPS speed."""
-    tab = features_table(strokes)
-    df = pd.DataFrame(
-        {
-            "athlete_id": athlete_id,
-            "session_id": session_id,
-            "stroke_index": np.arange(strokes.n_strokes),
-            "t_start": strokes.t_start,
-            "quality": strokes.quality,
-        }
+    gps = strokes.covariates.get("gps_speed", np.full(strokes.n_strokes, np.nan))
+    return _table(
+        athlete_id, session_id, strokes.t_start, strokes.quality, features_table(strokes), gps
     )
-    for name in ("stroke_rate_spm", "drive_fraction"):
-        df.insert(4, name, tab[name]) if name == "stroke_rate_spm" else df.insert(
-            5, name, tab[name]
-        )
-    for name in FEATURES:
-        if name not in df:
-            df[name] = tab[name]
-    df["gps_speed"] = strokes.covariates.get("gps_speed", np.full(strokes.n_strokes, np.nan))
-    return df
 
 
 def _per_stroke_frame(df: pd.DataFrame, athlete_id, session_id, rate_col, speed_col, t_col):
     """SpeedCoach / FIT per-stroke rows: stroke rate and speed, no curve features."""
-    n = len(df)
-    out = pd.DataFrame(
-        {
-            "athlete_id": athlete_id,
-            "session_id": session_id,
-            "stroke_index": np.arange(n),
-            "t_start": pd.to_numeric(df[t_col], errors="coerce").to_numpy(float),
-            "quality": np.zeros(n, dtype=np.int64),
-        }
+
+    def num(col):
+        return pd.to_numeric(df[col], errors="coerce").to_numpy(float)
+
+    return _table(
+        athlete_id,
+        session_id,
+        num(t_col),
+        np.zeros(len(df), dtype=np.int64),
+        {"stroke_rate_spm": num(rate_col)},
+        num(speed_col),
     )
-    for name in FEATURES:
-        out[name] = np.nan
-    out["stroke_rate_spm"] = pd.to_numeric(df[rate_col], errors="coerce").to_numpy(float)
-    out["gps_speed"] = pd.to_numeric(df[speed_col], errors="coerce").to_numpy(float)
-    return out
 
 
 def analyze_file(

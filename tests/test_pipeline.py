@@ -8,7 +8,7 @@ import pytest
 from rowbayes.cli import main
 from rowbayes.features import FEATURES, simulated_curves, stroke_features
 from rowbayes.io import read_quiske
-from rowbayes.pipeline import analyze_file
+from rowbayes.pipeline import TABLE_COLUMNS, analyze_file
 from rowbayes.sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
 
 
@@ -110,6 +110,7 @@ def test_analyze_cli(tmp_path, data_dir, capsys):
     ):
         assert col in df.columns
     assert df.athlete_id.eq("X1").all() and len(df) == 139 + 692
+    assert tuple(df.columns) == TABLE_COLUMNS  # curve-feature and per-stroke files alike
     err = capsys.readouterr().err
     assert "strokes=139" in err and "strokes=692" in err
     assert main(args) == 2  # exists, no --force

@@ -5,16 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import numpyro
 from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_median
 from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
 
 from ._config import ModelSpec
-from ._model import CohortData, predict_features, rowing_model
+from ._model import CohortData, rowing_model
 
-__all__ = ["FitResult", "fit_nuts", "fit_svi", "simulate_features", "prior_predictive"]
+__all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
 
 @dataclass(frozen=True)
@@ -134,9 +133,3 @@ def fit_svi(
 def prior_predictive(key, data: CohortData, spec: ModelSpec, draws: int = 1) -> dict:
     """Draws of every site (parameters and ``obs``) from the prior predictive."""
     return Predictive(rowing_model, num_samples=draws)(key, data, spec, obs=None)
-
-
-def simulate_features(values: dict, rates, spec: ModelSpec) -> np.ndarray:
-    """Noise-free simulator features [len(rates), feature] for one athlete's natural values."""
-    f = jax.jit(jax.vmap(lambda r: predict_features(values, r, spec)))
-    return np.asarray(f(jnp.asarray(rates, dtype=float)))
