@@ -399,6 +399,69 @@ def test_reads_simulator_output(tmp_path):
     assert (np.abs(arr[r.saturated, 5]) == limit).all()
 
 
+def _variant(imu, kind):
+    """(text, read_imu kwargs) of one way of writing the same recording as CSV."""
+    t, acc, gyro = imu
+    cells = [[repr(float(v)) for v in (ti, *a, *g)] for ti, a, g in zip(t, acc, gyro, strict=True)]
+    header = HEADER.split(",")
+    if kind in ("nan-tokens", "crlf", "blank-line", "comment-line"):
+        for i, tok in ((40, ""), (41, "nan"), (90, "NaN"), (91, "null"), (500, "N/A")):
+            cells[i][2 + i % 4] = tok
+    if kind == "numbers":
+        for i in range(0, len(cells), 7):
+            v = float(cells[i][1])
+            cells[i][1] = f" {'+' if v >= 0 else ''}{v!r} "  # spaces and a sign, still exact
+        cells[3][0], cells[5][0] = "0.03", ".05"
+    if kind == "extra-columns":
+        header = ["température", *header[::-1], "note"]
+        cells = [["21.5", *c[::-1], f"n{i}"] for i, c in enumerate(cells)]
+    delim = {"tabs": "\t", "semicolons": ";"}.get(kind, ",")
+    lines = [delim.join(header), *(delim.join(c) for c in cells)]
+    if kind == "preamble":
+        lines = ["\ufeff# logger v2, 100 Hz", "", *lines]
+    if kind == "blank-line":
+        lines.insert(300, "")
+    if kind == "comment-line":
+        lines.insert(300, "# paused")
+    if kind == "trailing-delimiter":
+        lines = lines[:1] + [ln + "," for ln in lines[1:]]  # data lines only
+    nl = "\r\n" if kind == "crlf" else "\n"
+    return nl.join(lines) + nl + ("\n \n" if kind == "semicolons" else ""), {}
+
+
+PLAIN = ["plain", "nan-tokens", "numbers", "extra-columns", "tabs", "semicolons", "preamble"]
+UNUSUAL = ["crlf", "blank-line", "comment-line", "trailing-delimiter"]
+
+
+@pytest.mark.parametrize("kind", PLAIN + UNUSUAL)
+def test_csv_fast_path_reads_like_the_text_parsers(tmp_path, imu, monkeypatch, kind):
+    """pyarrow's parser (plain files) gives the same Recording as the line-by-line parser; the
+    unusual files are left to the text parsers."""
+    from rowbayes.io import _imu
+
+    text, kw = _variant(imu, kind)
+    p = tmp_path / "v.csv"
+    p.write_bytes(text.encode("utf-8"))
+    calls = []
+    arrow = _imu._read_csv_arrow
+    monkeypatch.setattr(_imu, "_read_csv_arrow", lambda *a: calls.append(arrow(*a)) or calls[-1])
+    fast = read_imu(p, **kw)
+    assert (calls[0] is not None) == (kind in PLAIN)
+    # The reference: the csv-module parser that knows every cell's line (pandas' C parser, the
+    # middle path, can differ from correctly rounded values by an ulp on signed or padded cells).
+    monkeypatch.setattr(_imu, "_read_csv_arrow", lambda *a: None)
+    monkeypatch.setattr(_imu, "_read_csv_fast", lambda *a: None)
+    slow = read_imu(p, **kw)
+    for name in ("t", "acc", "gyro", "interpolated", "saturated", "segment_starts"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.cleaning == slow.cleaning and fast.ignored_columns == slow.ignored_columns
+    np.testing.assert_array_equal(fast.acc[~fast.interpolated], imu[1][~fast.interpolated])
+    if kind == "nan-tokens":
+        assert fast.cleaning["nan_interpolated"] == 5
+    if kind == "extra-columns":
+        assert fast.ignored_columns == ("température", "note")
+
+
 def test_recording_constructor_checks():
     t, acc, gyro = synth(n=50)
     r = Recording(t, acc, gyro)

@@ -130,6 +130,17 @@ class Recording:
         object.__setattr__(self, "cleaning", dict(self.cleaning))
         object.__setattr__(self, "ignored_columns", tuple(self.ignored_columns))
 
+    @classmethod
+    def _owned(cls, **fields) -> Recording:
+        """A Recording of arrays that the caller (the reader) built, owns and has validated:
+        made read-only in place, neither copied nor checked again."""
+        rec = object.__new__(cls)
+        for name in ("t", "acc", "gyro", "segment_starts", "interpolated", "saturated"):
+            fields[name].setflags(write=False)
+        for name, value in fields.items():
+            object.__setattr__(rec, name, value)
+        return rec
+
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
@@ -267,7 +278,7 @@ def read_imu(
     else:
         t, data, lines, ignored = _read_csv(raw, path, mapping)
         t_in_seconds = False
-    if not t_in_seconds:
+    if not t_in_seconds and _TIME_SCALE[time_unit] != 1.0:
         t = t * _TIME_SCALE[time_unit]
     return _clean(
         t,
@@ -355,6 +366,9 @@ _NA = ["", "nan", "NaN", "NAN", "na", "NA", "n/a", "N/A", "null", "NULL", "None"
 
 
 def _read_csv(raw: bytes, path, mapping):
+    fast = _read_csv_arrow(raw, path, mapping)
+    if fast is not None:
+        return fast
     text = decode_text(raw, path, kind="CSV")
     # The header is the first line that is neither blank nor a '#' comment.
     lines_txt = text.split("\n")
@@ -370,6 +384,93 @@ def _read_csv(raw: bytes, path, mapping):
     if fast is not None:
         return fast
     return _read_csv_slow(lines_txt, h, delim, path, mapping)
+
+
+_BOM = b"\xef\xbb\xbf"
+
+
+def _read_csv_arrow(raw: bytes, path, mapping):
+    """pyarrow's multi-threaded CSV parser on the bytes, for plain files.
+
+    Plain: UTF-8 with ``\\n`` line ends, no NUL, quote or ``#`` after the header (``#`` comment
+    and blank lines may precede it), every data line with the header's number of fields, and
+    every cell of our columns a number or a missing-value token. Returns None for anything
+    else, and for cells that parse but fail a check (missing time, inf, implausibly large):
+    :func:`_read_csv` then decodes the text and its other parsers either read the file the
+    same way or raise the InputError with the exact line and column. The only error raised
+    here is :func:`_resolve`'s (missing or repeated columns), with the header all parsers see.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    # Conditions under which decode_text would fail or change the text: leave those to it.
+    if b"\x00" in raw or b"\r" in raw or b'"' in raw:
+        return None
+    if not raw.isascii():
+        try:
+            raw.decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+    start = len(_BOM) if raw.startswith(_BOM) else 0
+    # The header is the first line that is neither blank nor a '#' comment (as in _read_csv).
+    h = 0
+    while True:
+        if start >= len(raw):
+            return None
+        nl = raw.find(b"\n", start)
+        stop = len(raw) if nl < 0 else nl
+        line = raw[start:stop]
+        if line.strip() and not line.lstrip().startswith(b"#"):
+            break
+        h += 1
+        start = stop + 1
+    head = line.decode("utf-8")
+    body_start = stop + 1
+    delim = max((",", ";", "\t"), key=head.count) if any(d in head for d in ",;\t") else ","
+    _, header = next(csv_rows(head, delim, path))
+    idx, ignored = _resolve(header, mapping, path)
+    # Trailing blank lines are not data (the loop touches only the file's last bytes).
+    end = len(raw)
+    while end > body_start and raw[end - 1 : end] in (b" ", b"\t", b"\n"):
+        end -= 1
+    if end <= body_start or raw.find(b"#", body_start) >= 0:
+        return None
+    names = [f"c{i}" for i in range(len(header))]
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(memoryview(raw)[body_start:end]),
+            read_options=pacsv.ReadOptions(column_names=names, block_size=1 << 22),
+            parse_options=pacsv.ParseOptions(
+                delimiter=delim, quote_char=False, ignore_empty_lines=False
+            ),
+            convert_options=pacsv.ConvertOptions(
+                column_types={names[i]: pa.float64() for i in idx},
+                include_columns=[names[i] for i in idx],
+                null_values=_NA,
+                strings_can_be_null=False,
+            ),
+        )
+    except Exception:  # pyarrow raises several types (ArrowInvalid, ...); all mean "not plain"
+        return None
+    n = table.num_rows
+    X = np.empty((7, n))  # the columns as rows: t, then the six channels
+    for k, i in enumerate(idx):
+        off = 0
+        for chunk in table.column(names[i]).chunks:
+            X[k, off : off + len(chunk)] = chunk.to_numpy(zero_copy_only=False)
+            off += len(chunk)
+    t, data = X[0], X[1:].T
+    # NaN data cells are missing values (cleaned later); inf and huge ones need the slow path's
+    # message. fmax/fmin skip NaN and return it only for an all-NaN file (also sent there).
+    hi, lo = np.fmax.reduce(data, axis=None), np.fmin.reduce(data, axis=None)
+    if not (
+        np.isfinite(t).all()
+        and np.abs(t).max() <= _MAX_ABS_TIME
+        and -_MAX_ABS_DATA <= lo <= hi <= _MAX_ABS_DATA
+    ):
+        return None
+    lines = np.arange(h + 2, h + 2 + n, dtype=np.int64)
+    return t, data, lines, tuple(ignored)
 
 
 def _read_csv_fast(lines_txt, h, delim, path, mapping):
@@ -525,7 +626,7 @@ def _read_parquet(raw: bytes, path, mapping):
         raise InputError(
             f"data row {i + 1}: missing or non-finite time", path=path, column=names[0]
         )
-    return t, np.column_stack(cols[1:]), None, tuple(ignored), t_in_seconds
+    return t, np.stack(cols[1:]).T, None, tuple(ignored), t_in_seconds  # (n, 6), channel rows
 
 
 # --------------------------------------------------------------------------------------------
@@ -581,10 +682,16 @@ def _clean(
     check_units,
     ignored,
 ) -> Recording:
+    """Validate and clean ``t`` (n,) and ``data`` (n, 6), which this function may modify.
+
+    Works on the channels as rows, ``X = data.T`` (no copy when ``data`` is itself a transposed
+    (6, n) array, as the CSV and Parquet readers return it), and skips every stage whose
+    condition a cheap reduction rules out (no NaN, no repeated stamp, no long step).
+    """
     cleaning = dict.fromkeys(CLEANING_KEYS, 0)
-    big = np.abs(t) > _MAX_T_SECONDS
-    if big.any():
-        i = int(np.argmax(big))
+    X = np.ascontiguousarray(np.asarray(data, dtype=np.float64).T)  # (6, n), rows contiguous
+    if t.size and max(-float(t.min()), float(t.max())) > _MAX_T_SECONDS:
+        i = int(np.argmax(np.abs(t) > _MAX_T_SECONDS))
         raise _err(
             f"time {t[i]:.6g} s is implausible",
             path=path,
@@ -595,9 +702,9 @@ def _clean(
     fix_time = "the reader does not sort: sort the file by time, or split concatenated files"
     # 1. time must never go backwards: a shuffled or concatenated file is not ours to repair.
     dt = np.diff(t)
-    back = np.flatnonzero(dt < 0)
-    if back.size:
-        i = int(back[0]) + 1
+    dt_min = float(dt.min()) if dt.size else 1.0
+    if dt_min < 0:
+        i = int(np.argmax(dt < 0)) + 1
         raise _err(
             f"time goes backwards ({t[i]:.6g} s after {t[i - 1]:.6g} s)",
             path=path,
@@ -606,49 +713,51 @@ def _clean(
             fix=fix_time,
         )
     # 2. repeated time stamps: keep the first row of each.
-    dup = np.concatenate(([False], dt == 0))
-    if dup.any():
+    if dt_min == 0:
+        dup = np.concatenate(([False], dt == 0))
         cleaning["duplicate_timestamps_dropped"] = int(dup.sum())
         keep = ~dup
-        t, data = t[keep], data[keep]
+        t, X = t[keep], X[:, keep]
         lines = None if lines is None else lines[keep]
+        dt = np.diff(t)
     n = t.size
     if n < 2:
         raise InputError(
             f"only {n} distinct time stamp(s)", path=path, fix="pass a longer recording"
         )
     # 3. sample rate (before NaN handling, which needs a sensible time base).
-    dt_med = float(np.median(np.diff(t)))
+    dt_med = float(np.median(dt))
     msg = _rate_problem(dt_med, time_unit, min_rate)
     if msg:
         raise InputError(msg, path=path)
     # 4. NaN runs: interpolate the short ones per channel, drop the long ones (and split there).
     interp = np.zeros(n, dtype=bool)
-    drop = np.zeros(n, dtype=bool)
-    for c in range(6):
-        col = data[:, c]
-        starts, stops = _runs(np.isnan(col))
-        for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
-            if a == 0 or b == n or t[b] - t[a - 1] > max_gap:
-                drop[a:b] = True
-            else:
-                col[a:b] = np.interp(t[a:b], (t[a - 1], t[b]), (col[a - 1], col[b]))
-                interp[a:b] = True
-    if drop.any():
-        cleaning["nan_samples_dropped"] = int(drop.sum())
-        keep = ~drop
-        t, data, interp = t[keep], data[keep], interp[keep]
-        lines = None if lines is None else lines[keep]
-        if t.size < 2:
-            raise InputError(
-                "no usable samples: the data columns are (almost) all empty", path=path
-            )
+    if np.isnan(X).any():
+        drop = np.zeros(n, dtype=bool)
+        for col in X:
+            starts, stops = _runs(np.isnan(col))
+            for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+                if a == 0 or b == n or t[b] - t[a - 1] > max_gap:
+                    drop[a:b] = True
+                else:
+                    col[a:b] = np.interp(t[a:b], (t[a - 1], t[b]), (col[a - 1], col[b]))
+                    interp[a:b] = True
+        if drop.any():
+            cleaning["nan_samples_dropped"] = int(drop.sum())
+            keep = ~drop
+            t, X, interp = t[keep], X[:, keep], interp[keep]
+            lines = None if lines is None else lines[keep]
+            if t.size < 2:
+                raise InputError(
+                    "no usable samples: the data columns are (almost) all empty", path=path
+                )
+            dt = np.diff(t)
     cleaning["nan_interpolated"] = int(interp.sum())
     # 5. segments: split where a time step exceeds max_gap (dropped NaN runs or lost samples).
-    dt = np.diff(t)
-    cuts = np.flatnonzero(dt > max_gap) + 1
+    long_step = dt > max_gap
+    cuts = np.flatnonzero(long_step) + 1 if long_step.any() else np.zeros(0, dtype=np.int64)
     cleaning["segments_split"] = int(cuts.size)
-    cleaning["short_time_gaps"] = int(((dt > 1.5 * dt_med) & (dt <= max_gap)).sum())
+    cleaning["short_time_gaps"] = int(np.count_nonzero((dt > 1.5 * dt_med) & ~long_step))
     seg = np.concatenate(([0], cuts)).astype(np.int64)
     bounds = np.concatenate((seg, [t.size]))
     seg_dur = t[bounds[1:] - 1] - t[bounds[:-1]]
@@ -665,28 +774,36 @@ def _clean(
             path=path,
             fix="pass a longer recording",
         )
-    # 6. units.
-    acc = data[:, :3] * _ACC_SCALE[accel_unit]
-    gyro = data[:, 3:] * _GYRO_SCALE[gyro_unit]
+    # 6. units (rows of X: ax, ay, az, gx, gy, gz).
+    for rows, scale in (
+        (slice(0, 3), _ACC_SCALE[accel_unit]),
+        (slice(3, 6), _GYRO_SCALE[gyro_unit]),
+    ):
+        if scale != 1.0:
+            X[rows] *= scale
     if check_units:
-        _check_units(acc, gyro, path=path, accel_unit=accel_unit, gyro_unit=gyro_unit)
+        _check_units(X[:3], X[3:], path=path, accel_unit=accel_unit, gyro_unit=gyro_unit)
     # 7. saturation: a plateau at a channel's largest or smallest value means the sensor range
     # was hit. Both ends separately, because calibration offsets make the range asymmetric.
     sat = np.zeros(t.size, dtype=bool)
-    for x in (*acc.T, *gyro.T):
-        lo, hi = x.min(), x.max()
+    for x, lo, hi in zip(X, X.min(axis=1), X.max(axis=1), strict=True):
         if lo == hi:  # a constant (dead) channel is not saturated
             continue
         for v in (lo, hi):
-            starts, stops = _runs(x == v)
-            for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+            at = np.flatnonzero(x == v)  # usually one sample
+            if at.size < _SATURATION_RUN:
+                continue
+            brk = np.flatnonzero(np.diff(at) != 1) + 1  # runs of consecutive indices
+            for a, b in zip([0, *brk.tolist()], [*brk.tolist(), at.size], strict=True):
                 if b - a >= _SATURATION_RUN:
-                    sat[a:b] = True
+                    sat[at[a] : at[b - 1] + 1] = True
     cleaning["saturated_samples"] = int(sat.sum())
-    return Recording(
+    # Everything above holds what Recording checks (finite, increasing, valid segments), and
+    # the arrays are this function's own: no copies, no second pass of checks.
+    return Recording._owned(
         t=t,
-        acc=acc,
-        gyro=gyro,
+        acc=X[:3].T,
+        gyro=X[3:].T,
         path=path,
         cleaning=cleaning,
         segment_starts=seg,
@@ -696,10 +813,18 @@ def _clean(
     )
 
 
+def _norm_rows(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm of the columns of a (3, n) array (rows contiguous: 3 vector passes)."""
+    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
 def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
-    """InputError if the magnitudes contradict the declared units (see :func:`read_imu`)."""
+    """InputError if the magnitudes contradict the declared units (see :func:`read_imu`).
+
+    ``acc`` and ``gyro`` are (3, n): the channels as rows.
+    """
     # Median, not mean: a few spikes (oar clunks, knocks) must not decide the unit.
-    a = float(np.median(np.linalg.norm(acc, axis=1)))
+    a = float(np.median(_norm_rows(acc)))
     skip = "pass check_units=False to skip this check"
     if not (G0 / 2.5 <= a <= 2.5 * G0):
         if accel_unit == "m/s2" and 1 / 2.5 <= a <= 2.5:
@@ -725,7 +850,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
             column="ax, ay, az",
             fix=f"check accel_unit, or {skip}",
         )
-    w = np.linalg.norm(gyro, axis=1)
+    w = _norm_rows(gyro)
     w_med, w_99 = float(np.median(w)), float(np.quantile(w, 0.99))
     # No boat turns at 20 rad/s (1150 deg/s); 70 rad/s is beyond any gyro's range in rad/s.
     if w_med > 20.0 or w_99 > 70.0:
