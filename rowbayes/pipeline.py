@@ -55,7 +55,9 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
         if part.duration < 10.0:
             report["segments_too_short"] += 1
             continue
-        hs = hull_signals(part.t, part.acc, part.gyro, fs=100.0)
+        # The reader's saturation mask: runs at the recording's extremes (its range), also
+        # right for a segment whose own extremes are lower.
+        hs = hull_signals(part.t, part.acc, part.gyro, fs=100.0, saturated=part.saturated)
         try:
             ss = segment(
                 hs.t,

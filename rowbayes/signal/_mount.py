@@ -7,20 +7,14 @@ from typing import Literal
 
 import numpy as np
 
-from ._orientation import orientation, tilt_complementary
-from ._preprocess import block_mean, zero_phase_bandpass, zero_phase_lowpass
+from ._orientation import _tilt_rows, orientation
+from ._preprocess import _block_mean_rows, zero_phase_bandpass, zero_phase_lowpass
 
 __all__ = ["mount_alignment", "HullMotion", "to_hull", "forward_asymmetry"]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
-
-
-def _rotate(v: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Rows of v (n, 3) rotated by R: ``(R @ v.T).T``. (A (n, 3) @ (3, 3) matmul is ~10× slower
-    than einsum here.)"""
-    return np.einsum("ij,nj->ni", R, v)
 
 
 def forward_asymmetry(x, q: float = 0.02) -> float:
@@ -49,20 +43,22 @@ def forward_asymmetry(x, q: float = 0.02) -> float:
 
 
 def _alignment(acc, fs, up=None, forward=None, band_hz=(0.1, 5.0)):
+    """Mount rotation and its report from ``acc`` (3, n): the channels as rows."""
     acc = np.asarray(acc, dtype=float)
-    z = _unit(np.mean(acc, axis=0) if up is None else np.asarray(up, dtype=float))
+    mean = acc.mean(axis=1)
+    z = _unit(mean if up is None else np.asarray(up, dtype=float))
     # Any orthonormal pair spanning the horizontal plane, to express the 2-D covariance in.
     helper = np.eye(3)[np.argmin(np.abs(z))]
     e1 = _unit(np.cross(helper, z))
     e2 = np.cross(z, e1)
     # The band ends at 5 Hz: block means at ~25 Hz lose nothing and make this stage cheap.
     q = max(1, int(fs / (5.0 * band_hz[1])))
-    dec = block_mean(acc - acc.mean(axis=0), q)
-    dyn = zero_phase_bandpass(dec, fs / q, *band_hz, axis=0)
-    h = np.einsum("nj,jk->nk", dyn, np.column_stack([e1, e2]))  # horizontal dynamic force
-    evals, evecs = np.linalg.eigh(np.cov(h.T))
+    # Horizontal dynamic force (2, m): projected first, so that only two channels are filtered.
+    h = np.einsum("kj,jm->km", np.stack([e1, e2]), _block_mean_rows(acc, q) - mean[:, None])
+    h = zero_phase_bandpass(h, fs / q, *band_hz, axis=1)
+    evals, evecs = np.linalg.eigh(np.cov(h))
     x = _unit(evecs[0, 1] * e1 + evecs[1, 1] * e2)  # largest eigenvalue comes last
-    asym = forward_asymmetry(np.einsum("nj,j->n", dyn, x))
+    asym = forward_asymmetry(evecs[0, 1] * h[0] + evecs[1, 1] * h[1])
     if forward is not None:
         flip = float(np.dot(x, np.asarray(forward, dtype=float))) < 0
     else:
@@ -116,7 +112,7 @@ def mount_alignment(
         Proper rotation (det +1); rows are the hull's forward, port and up axes in sensor
         coordinates.
     """
-    return _alignment(acc, fs, up, forward, band_hz)[0]
+    return _alignment(np.asarray(acc, dtype=float).T, fs, up, forward, band_hz)[0]
 
 
 @dataclass(frozen=True)
@@ -193,26 +189,44 @@ def to_hull(
     """
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
-    R = np.asarray(R, dtype=float)
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float)
-    acc_h = _rotate(acc, R)
-    gyro_h = _rotate(gyro, R)
-    g_est = float(np.linalg.norm(acc_h.mean(axis=0))) if g is None else float(g)
+    return _to_hull_rows(
+        acc.T,
+        gyro.T,
+        R,
+        fs,
+        method=method,
+        crossover_hz=crossover_hz,
+        lever_arm=lever_arm,
+        g=g,
+        fusion_gain=fusion_gain,
+    )
+
+
+def _to_hull_rows(
+    acc, gyro, R, fs, *, method, crossover_hz, lever_arm, g, fusion_gain
+) -> HullMotion:
+    """:func:`to_hull` of ``acc`` and ``gyro`` given as (3, n): channels as rows."""
+    R = np.asarray(R, dtype=float)
+    # einsum, not matmul: a (3, 3) @ (3, n) product goes to BLAS, ~2x slower here.
+    acc_h = np.einsum("ij,jn->in", R, acc)
+    gyro_h = np.einsum("ij,jn->in", R, gyro)
+    g_est = float(np.linalg.norm(acc_h.mean(axis=1))) if g is None else float(g)
     if method == "complementary":
-        tilt = tilt_complementary(acc_h, gyro_h, fs, crossover_hz)
+        tilt = _tilt_rows(acc_h, gyro_h, fs, crossover_hz, 3)
         pitch, pitch_rate, roll, roll_rate = tilt.pitch, tilt.pitch_rate, tilt.roll, tilt.roll_rate
     elif method == "imufusion":
         # Fusion has no bias state; the mean roll/pitch rate is the bias (the angles are bounded).
-        bias = np.array([*gyro_h[:, :2].mean(axis=0), 0.0])
-        t = np.arange(acc_h.shape[0]) / fs
-        ori = orientation(t, acc_h, gyro_h, fs, gain=fusion_gain, gyro_bias=bias, g=g_est)
+        bias = np.array([*gyro_h[:2].mean(axis=1), 0.0])
+        t = np.arange(acc_h.shape[1]) / fs
+        ori = orientation(t, acc_h.T, gyro_h.T, fs, gain=fusion_gain, gyro_bias=bias, g=g_est)
         roll, pitch = ori.euler[:, 0], ori.euler[:, 1]
-        roll_rate, pitch_rate = gyro_h[:, 0] - bias[0], -(gyro_h[:, 1] - bias[1])
+        roll_rate, pitch_rate = gyro_h[0] - bias[0], -(gyro_h[1] - bias[1])
     else:
         raise ValueError(f"method={method!r} must be 'complementary' or 'imufusion'")
     x_arm, z_arm = lever_arm
-    f_x = acc_h[:, 0]
+    f_x = acc_h[0]
     if x_arm or z_arm:
         # Differentiating the raw gyro would turn its white noise into ~fs × σ of θ̈; the pitch
         # motion itself is slow, so the lever-arm terms use a 5 Hz low-passed rate.

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import imufusion
 import numpy as np
 
-from ._preprocess import as_imu_arrays, block_mean, zero_phase_lowpass
+from ._preprocess import _block_mean_rows, _upsample_centres, as_imu_arrays, zero_phase_lowpass
 
 __all__ = [
     "G",
@@ -263,41 +263,52 @@ def tilt_complementary(
     gyro = np.asarray(gyro, dtype=float)
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float)
-    n = acc.shape[0]
-    tilt_acc = np.column_stack(
-        [np.arctan2(acc[:, 1], acc[:, 2]), np.arctan2(acc[:, 0], np.hypot(acc[:, 1], acc[:, 2]))]
-    )
+    return _tilt_rows(acc.T, gyro.T, fs, crossover_hz, order)
+
+
+def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float, order: int):
+    """:func:`tilt_complementary` of ``acc`` and ``gyro`` given as (3, n): channels as rows,
+    so that every stage is a pass over contiguous samples."""
+    n = acc.shape[1]
+    ax, ay, az = acc
+    # (sqrt, not hypot: 5x faster, and the reader bounds accelerations far below overflow)
+    tilt_acc = np.stack([np.arctan2(ay, az), np.arctan2(ax, np.sqrt(ay * ay + az * az))])
     u = np.linspace(-1.0, 1.0, n)
+    uu = float(np.einsum("i,i->", u, u))  # einsum, not BLAS: no thread start-up for a dot
     # The low-pass keeps < ~2 crossover_hz: run it on block means at ≥ 100 × crossover_hz
     # (10 Hz for the default) and interpolate back; the result is smooth at that scale.
     dec = max(1, int(fs / (100.0 * crossover_hz)))
-    t_blocks = (np.arange(n // dec) + 0.5) * dec - 0.5
-    idx = np.arange(n)
+    u_blocks = _block_mean_rows(u, dec)
 
     def fuse(rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # angle = ∫rate + LP(tilt_acc − ∫rate), which equals LP(tilt_acc) + HP(∫rate) because
         # HP = 1 − LP for this pair; the difference is a slow drift plus the stroke-rate surge
         # contamination, so after removing its linear trend (the gyro bias, exactly) an even
         # extension at the ends is smooth and the edge transient stays small.
-        ang = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (rates[1:] + rates[:-1]), 0) / fs])
+        ang = np.empty_like(rates)
+        ang[:, 0] = 0.0
+        np.cumsum(rates[:, 1:] + rates[:, :-1], axis=1, out=ang[:, 1:])
+        ang *= 0.5 / fs
         d = tilt_acc - ang
-        slope = (u @ d) / (u @ u)
-        trend = d.mean(axis=0) + np.outer(u, slope)
-        low = zero_phase_lowpass(
-            block_mean(d - trend, dec), fs / dec, crossover_hz, order, padtype="even"
-        )
-        low_rate = np.gradient(low, axis=0) * (fs / dec)
-        slow = trend + np.column_stack([np.interp(idx, t_blocks, c) for c in low.T])
-        slow_rate = slope * (2.0 * fs / max(n - 1, 1)) + np.column_stack(
-            [np.interp(idx, t_blocks, c) for c in low_rate.T]
-        )
-        return ang + slow, rates + slow_rate
+        slope = np.einsum("ki,i->k", d, u) / uu
+        mean = d.mean(axis=1)
+        # Block means of d − trend, the trend's (it is linear in u) taken analytically.
+        blocks = _block_mean_rows(d, dec) - (mean[:, None] + slope[:, None] * u_blocks)
+        low = zero_phase_lowpass(blocks, fs / dec, crossover_hz, order, axis=1, padtype="even")
+        low_rate = np.gradient(low, axis=1) * (fs / dec)
+        angle = _upsample_centres(low, dec, n)
+        angle += slope[:, None] * u
+        angle += mean[:, None] + ang
+        rate = _upsample_centres(low_rate, dec, n)
+        rate += (slope * (2.0 * fs / max(n - 1, 1)))[:, None] + rates
+        return angle, rate
 
-    p, q, r = gyro.T
-    angles, _ = fuse(np.column_stack([p, -q]))
-    phi, theta = angles[:, 0], angles[:, 1]
+    p, q, r = gyro
+    angles, _ = fuse(np.stack([p, -q]))
+    phi, theta = angles
     # Euler-angle rates (aerospace pitch θ' = −θ); bow-up θ̇ = −θ̇'.
-    roll_rate_e = p + (q * np.sin(phi) + r * np.cos(phi)) * np.tan(-theta)
-    pitch_rate_e = -(q * np.cos(phi) - r * np.sin(phi))
-    angles, rates = fuse(np.column_stack([roll_rate_e, pitch_rate_e]))
-    return Tilt(angles[:, 0], angles[:, 1], rates[:, 0], rates[:, 1])
+    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
+    roll_rate_e = p - (q * sin_phi + r * cos_phi) * np.tan(theta)
+    pitch_rate_e = r * sin_phi - q * cos_phi
+    angles, rates = fuse(np.stack([roll_rate_e, pitch_rate_e]))
+    return Tilt(angles[0], angles[1], rates[0], rates[1])

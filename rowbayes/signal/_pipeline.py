@@ -7,13 +7,12 @@ from typing import Literal
 
 import numpy as np
 
-from ._mount import _alignment, to_hull
+from ._mount import _alignment, _to_hull_rows
 from ._preprocess import (
-    clip_outliers,
-    gap_mask,
-    resample_uniform,
+    _clip_rows,
+    _resample_rows,
+    _static_bias_rows,
     saturation_mask,
-    static_bias,
     zero_phase_lowpass,
 )
 
@@ -85,6 +84,7 @@ def hull_signals(
     crossover_hz: float = 0.1,
     lowpass_hz: float | None = None,
     lever_arm: tuple[float, float] = (0.0, 0.0),
+    saturated=None,
 ) -> HullSignals:
     """Hull surge acceleration, pitch and pitch rate from a raw 6-axis hull IMU stream.
 
@@ -132,6 +132,9 @@ def hull_signals(
         anti-aliases the curves itself.
     lever_arm : (float, float)
         Sensor position (forward, up) relative to the pitch axis [m], if known.
+    saturated : bool array (n,), optional
+        Raw samples already known to be saturated (e.g. :attr:`rowbayes.io.Recording.saturated`,
+        found the same way); replaces the detection from ``acc_range`` and ``gyro_range``.
 
     Returns
     -------
@@ -143,43 +146,45 @@ def hull_signals(
         ``crossover_hz``, ``lowpass_hz``, ``lever_arm``.
     """
     t_raw = np.asarray(t, dtype=float)
-    raw = np.hstack([np.asarray(acc, dtype=float), np.asarray(gyro, dtype=float)])
-    if raw.shape != (t_raw.size, 6):
-        raise ValueError(f"acc and gyro must have shape ({t_raw.size}, 3), got {raw.shape}")
+    acc = np.asarray(acc, dtype=float)
+    gyro = np.asarray(gyro, dtype=float)
+    if acc.shape != (t_raw.size, 3) or gyro.shape != (t_raw.size, 3):
+        raise ValueError(
+            f"acc and gyro must have shape ({t_raw.size}, 3), got {acc.shape}, {gyro.shape}"
+        )
     report: dict = {"n_raw": int(t_raw.size), "fs": float(fs)}
+    # Every stage works on the six channels as rows (ax, ay, az, gx, gy, gz): contiguous passes.
+    raw = np.concatenate([acc.T, gyro.T])
 
     # 1. Resample; keep track of which samples are interpolated across gaps or saturated.
-    sat_raw = saturation_mask(raw[:, :3], acc_range) | saturation_mask(raw[:, 3:], gyro_range)
-    t_u, X = resample_uniform(t_raw, np.column_stack([raw, sat_raw]), fs)
-    finite = np.isfinite(t_raw) & np.all(np.isfinite(raw), axis=1)
-    gap = gap_mask(t_raw[finite], t_u, max_gap)
-    saturated = X[:, 6] > 0
-    acc_u, gyro_u = X[:, :3], X[:, 3:6]
-    spacing = np.diff(np.unique(t_raw[finite]))
+    if saturated is None:
+        saturated = saturation_mask(acc, acc_range) | saturation_mask(gyro, gyro_range)
+    elif np.shape(saturated) != t_raw.shape:
+        raise ValueError(f"saturated must have shape {t_raw.shape}, got {np.shape(saturated)}")
+    res = _resample_rows(t_raw, raw, fs, max_gap, flag=saturated)
+    t_u, gap, saturated = res.t, res.gap, res.flag
     report |= {
         "duration_s": float(t_u[-1] - t_u[0]),
-        "gap_samples": int(gap.sum()),
-        "max_gap_s": float(spacing.max()) if spacing.size else 0.0,
-        "saturated_samples": int(saturated.sum()),
+        "gap_samples": int(np.count_nonzero(gap)),
+        "max_gap_s": res.max_step,
+        "saturated_samples": int(np.count_nonzero(saturated)),
     }
 
     # 2. Gyro bias from rest, where there is any.
-    sb = static_bias(t_u, acc_u, gyro_u)
-    gyro_u = gyro_u - sb.gyro_bias
+    sb = _static_bias_rows(res.x, fs)
+    imu = res.x - np.concatenate([np.zeros(3), sb.gyro_bias])[:, None]
     report |= {
         "bias_found": sb.found,
         "gyro_bias": sb.gyro_bias.tolist(),
         "still_samples": int(sb.still.sum()),
     }
 
-    # 3. Robust clipping of spikes.
-    imu = np.concatenate([acc_u, gyro_u], axis=1)
-    clipped = clip_outliers(imu, clip_k)
-    n_clip = np.sum(clipped != imu, axis=0)
+    # 3. Robust clipping of spikes (in place: imu is this function's own array).
+    imu, n_clip = _clip_rows(imu, clip_k, out=imu)
     report["clipped"] = dict(
         zip(("ax", "ay", "az", "gx", "gy", "gz"), n_clip.tolist(), strict=True)
     )
-    acc_u, gyro_u = clipped[:, :3], clipped[:, 3:]
+    acc_u, gyro_u = imu[:3], imu[3:]
 
     # 4. Mounting rotation; at rest the accelerometer is a cleaner up reference than the mean.
     if R is None:
@@ -192,7 +197,7 @@ def hull_signals(
     report["mount"]["rpy_deg"] = _rpy(R)
 
     # 5.-7. Orientation, gravity removal, hull-frame channels.
-    hm = to_hull(
+    hm = _to_hull_rows(
         acc_u,
         gyro_u,
         R,
@@ -200,6 +205,8 @@ def hull_signals(
         method=orientation_method,
         crossover_hz=crossover_hz,
         lever_arm=lever_arm,
+        g=None,
+        fusion_gain=0.5,
     )
     out = [hm.surge_acc, hm.pitch, hm.pitch_rate, hm.roll, hm.roll_rate]
     if lowpass_hz is not None:

@@ -35,7 +35,45 @@ def block_mean(x: np.ndarray, q: int) -> np.ndarray:
     if q <= 1:
         return x
     m = x.shape[0] // q
-    return x[: m * q].reshape((m, q) + x.shape[1:]).mean(axis=1)
+    # einsum sums the short block axis in one pass, ~4x faster than .mean(axis=1)
+    return np.einsum("mq...->m...", x[: m * q].reshape((m, q) + x.shape[1:])) / q
+
+
+def _block_mean_rows(x: np.ndarray, q: int) -> np.ndarray:
+    """:func:`block_mean` along the last axis (channels as rows: contiguous blocks)."""
+    if q <= 1:
+        return x
+    m = x.shape[-1] // q
+    return np.einsum("...mq->...m", x[..., : m * q].reshape(x.shape[:-1] + (m, q))) / q
+
+
+def _upsample_centres(c: np.ndarray, q: int, n: int) -> np.ndarray:
+    """Linear interpolation from block centres back to every sample, along the last axis.
+
+    ``c[..., k]`` belongs to the centre ``(k + 1/2) q - 1/2`` of block k (:func:`_block_mean_rows`);
+    the result at sample i in 0..n-1 is ``np.interp(i, centres, c)`` (constant beyond the first
+    and last centre), computed as one broadcast per block instead of a search per sample.
+    """
+    m = c.shape[-1]
+    lead = c.shape[:-1]
+    out = np.empty(lead + (n,))
+    if m == 1 or q <= 1:
+        if q <= 1 and m > 1:
+            # Centres are the samples themselves.
+            out[..., :m] = c
+            out[..., m:] = c[..., -1:]
+            return out
+        out[...] = c[..., :1]
+        return out
+    o = 0.5 * (q - 1)  # first centre
+    first = int(np.floor(o)) + 1  # first sample after it
+    w = (np.arange(q) + first - o) / q  # weight of the right centre, same for every block
+    body = c[..., :-1, None] + w * (c[..., 1:] - c[..., :-1])[..., None]  # (..., m - 1, q)
+    stop = min(n, first + (m - 1) * q)
+    out[..., :first] = c[..., :1]
+    out[..., first:stop] = body.reshape(lead + (-1,))[..., : stop - first]
+    out[..., stop:] = c[..., -1:]
+    return out
 
 
 def _clean_time(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +111,9 @@ def resample_uniform(t, x, fs: float) -> tuple[np.ndarray, np.ndarray]:
     t_u : array (m,)
         ``t[0] + k / fs`` for k = 0 .. floor((t[-1] - t[0]) fs) [s].
     x_u : array (m,) or (m, c)
-        ``x`` linearly interpolated at ``t_u``.
+        ``x`` linearly interpolated at ``t_u``. Where ``t`` is already that grid, to within
+        1e-6 of a step at every sample, ``x`` itself (interpolating would change it by less
+        than 1e-6 of a sample-to-sample difference).
 
     Examples
     --------
@@ -81,19 +121,68 @@ def resample_uniform(t, x, fs: float) -> tuple[np.ndarray, np.ndarray]:
     >>> t_u.tolist(), x_u.tolist()
     ([0.0, 0.25, 0.5, 0.75, 1.0], [0.0, 2.5, 5.0, 7.5, 10.0])
     """
+    x = np.asarray(x, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if x.shape[0] != t.shape[0]:
+        raise ValueError(f"t has {t.shape[0]} samples but x has {x.shape[0]}")
+    rows = x.reshape(x.shape[0], -1).T
+    r = _resample_rows(t, rows, fs)
+    out = r.x.T.reshape((r.t.size,) + x.shape[1:])
+    return r.t, out.copy() if r.x is rows else out  # never a view of the caller's array
+
+
+@dataclass(frozen=True)
+class _Resampled:
+    """Result of :func:`_resample_rows`."""
+
+    t: np.ndarray  # (m,) uniform times [s]
+    x: np.ndarray  # (c, m) channels as rows on t (may be the input itself: do not modify)
+    gap: np.ndarray  # (m,) inside a raw interval longer than max_gap (see gap_mask)
+    flag: np.ndarray | None  # (m,) next to a flagged raw sample, if a flag was given
+    max_step: float  # longest raw sample spacing [s]
+
+
+def _resample_rows(t, x, fs: float, max_gap: float = np.inf, flag=None) -> _Resampled:
+    """:func:`resample_uniform` of the rows of ``x`` (c, n), with :func:`gap_mask` and a
+    raw-sample flag carried to the grid (True where either neighbour is flagged, as for a
+    0/1 channel interpolated and tested > 0). One search for all channels, none at all when
+    the raw samples already lie on the grid."""
     if not (np.isfinite(fs) and fs > 0):
         raise ValueError(f"fs={fs!r} Hz must be positive")
-    t, x = _clean_time(t, x)
-    if t.size < 2:
-        raise ValueError("need at least two finite, distinct samples to resample")
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    flag = None if flag is None else np.asarray(flag, dtype=bool)
+    dt = np.diff(t)
+    if not (t.size >= 2 and dt.min() > 0 and np.isfinite(t[-1] - t[0] + x.sum())):
+        # Not sorted, repeats or non-finite rows: the general cleaning (a copy).
+        stacked = x.T if flag is None else np.column_stack([x.T, flag])
+        t, stacked = _clean_time(t, stacked)
+        x = np.ascontiguousarray(stacked[:, : x.shape[0]].T)
+        flag = None if flag is None else stacked[:, -1] > 0
+        if t.size < 2:
+            raise ValueError("need at least two finite, distinct samples to resample")
+        dt = np.diff(t)
     # The small tolerance keeps the last sample when (t[-1] - t[0]) fs is an integer up to rounding.
-    n = int(np.floor((t[-1] - t[0]) * fs + 1e-9)) + 1
-    t_u = t[0] + np.arange(n) / fs
-    if x.ndim == 1:
-        return t_u, np.interp(t_u, t, x)
-    flat = x.reshape(x.shape[0], -1)
-    out = np.column_stack([np.interp(t_u, t, flat[:, j]) for j in range(flat.shape[1])])
-    return t_u, out.reshape((n,) + x.shape[1:])
+    m = int(np.floor((t[-1] - t[0]) * fs + 1e-9)) + 1
+    t_u = t[0] + np.arange(m) / fs
+    max_step = float(dt.max())
+    if m == t.size and float(np.max(np.abs(t - t_u))) * fs <= 1e-6:
+        gap = np.zeros(m, dtype=bool) if max_step <= max_gap else gap_mask(t, t_u, max_gap)
+        return _Resampled(t_u, x, gap, flag, max_step)
+    j = np.clip(np.searchsorted(t, t_u, side="right") - 1, 0, t.size - 2)
+    left, right = t[j], t[j + 1]
+    frac = (t_u - left) / (right - left)
+    x0 = x[:, j]
+    x_u = x0 + frac * (x[:, j + 1] - x0)
+    if max_step <= max_gap:
+        gap = np.zeros(m, dtype=bool)
+    else:
+        # As gap_mask: a grid sample on (or within rounding of) a raw one is measured.
+        eps = 1e-6 * max_gap
+        gap = ((right - left) > max_gap) & (t_u - left > eps) & (right - t_u > eps)
+    if flag is not None:
+        flag = (flag[j] & (frac < 1.0)) | (flag[j + 1] & (frac > 0.0))
+    return _Resampled(t_u, x_u, gap, flag, max_step)
 
 
 def gap_mask(t, t_u, max_gap: float) -> np.ndarray:
@@ -192,6 +281,18 @@ def clip_outliers(x, k: float = 8.0, max_stat_samples: int = 65536) -> np.ndarra
     sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=0)
     half = np.where(sd > 0, k * sd, np.inf)
     return np.clip(x, med - half, med + half)
+
+
+def _clip_rows(x: np.ndarray, k: float, max_stat_samples: int = 65536, out=None):
+    """:func:`clip_outliers` of the rows of ``x`` (c, n) (into ``out`` if given, which may be
+    ``x``); also returns how many values of each row were clipped."""
+    sub = x[:, :: max(1, -(-x.shape[1] // max_stat_samples))]
+    med = np.median(sub, axis=1, keepdims=True)
+    sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=1, keepdims=True)
+    half = np.where(sd > 0, k * sd, np.inf)
+    lo, hi = med - half, med + half
+    counts = np.count_nonzero(x < lo, axis=1) + np.count_nonzero(x > hi, axis=1)
+    return np.clip(x, lo, hi, out=out), counts
 
 
 def _sos(fs: float, cutoff, btype: str, order: int) -> np.ndarray:
@@ -294,10 +395,11 @@ class StaticBias:
 
 
 def _moving_sd(x: np.ndarray, size: int) -> np.ndarray:
-    """Moving standard deviation of the vector samples x (n, 3): sqrt of the summed variances."""
-    m = uniform_filter1d(x, size, axis=0, mode="nearest")
-    m2 = uniform_filter1d(x * x, size, axis=0, mode="nearest")
-    return np.sqrt(np.maximum(m2 - m * m, 0.0).sum(axis=1))
+    """Moving standard deviation of the vector samples x (3, n), channels as rows: sqrt of the
+    summed variances."""
+    m = uniform_filter1d(x, size, axis=1, mode="nearest")
+    m2 = uniform_filter1d(x * x, size, axis=1, mode="nearest")
+    return np.sqrt(np.maximum(m2 - m * m, 0.0).sum(axis=0))
 
 
 def static_bias(
@@ -344,25 +446,37 @@ def static_bias(
     StaticBias
     """
     t, acc, gyro = as_imu_arrays(t, acc, gyro)
-    n = t.size
     fs = 1.0 / float(np.median(np.diff(t)))
+    kw = dict(window=window, min_duration=min_duration, acc_tol=acc_tol, gyro_tol=gyro_tol)
+    return _static_bias_rows(np.vstack([acc.T, gyro.T]), fs, lowpass_hz=lowpass_hz, **kw)
+
+
+def _static_bias_rows(
+    x: np.ndarray,
+    fs: float,
+    *,
+    window: float = 1.0,
+    min_duration: float = 2.0,
+    acc_tol: float = 0.3,
+    gyro_tol: float = 0.05,
+    lowpass_hz: float = 2.0,
+) -> StaticBias:
+    """:func:`static_bias` of ``x`` (6, n): the accelerometer and gyroscope channels as rows,
+    uniform at ``fs``."""
+    n = x.shape[1]
     # Block means at ~4 × lowpass_hz stand in for the low-pass (and make this stage cheap).
     q = max(1, int(fs / (4.0 * lowpass_hz)))
-    smooth = block_mean(np.column_stack([acc, gyro]), q)
+    smooth = _block_mean_rows(x, q)
     size = max(3, int(round(window * fs / q)))
-    quiet_b = (_moving_sd(smooth[:, :3], size) < acc_tol) & (
-        _moving_sd(smooth[:, 3:], size) < gyro_tol
-    )
-    quiet = np.zeros(n, dtype=bool)
-    quiet[: quiet_b.size * q] = np.repeat(quiet_b, q)
-    # Runs of the quiet mask, vectorised from the edges of its 0/1 sequence.
+    quiet = (_moving_sd(smooth[:3], size) < acc_tol) & (_moving_sd(smooth[3:], size) < gyro_tol)
+    # Runs of the quiet blocks, vectorised from the edges of their 0/1 sequence; a run of b
+    # blocks is q·b samples (the remainder after the last whole block is never quiet).
     edges = np.flatnonzero(np.diff(np.concatenate([[0], quiet.astype(np.int8), [0]])))
     starts, stops = edges[::2], edges[1::2]
-    keep = (stops - starts) >= min_duration * fs
-    marks = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(marks, starts[keep], 1)
-    np.add.at(marks, stops[keep], -1)
-    still = np.cumsum(marks[:-1]) > 0
-    if not still.any():
+    keep = q * (stops - starts) >= min_duration * fs
+    still = np.zeros(n, dtype=bool)
+    for a, b in zip(starts[keep].tolist(), stops[keep].tolist(), strict=True):
+        still[a * q : b * q] = True
+    if not keep.any():
         return StaticBias(False, np.zeros(3), np.full(3, np.nan), still)
-    return StaticBias(True, gyro[still].mean(axis=0), acc[still].mean(axis=0), still)
+    return StaticBias(True, x[3:, still].mean(axis=1), x[:3, still].mean(axis=1), still)
