@@ -24,10 +24,12 @@ simulated strokes are cut the same way):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.fft import irfft, next_fast_len, rfft
-from scipy.ndimage import median_filter, uniform_filter1d
+from scipy.ndimage import correlate1d, median_filter, uniform_filter1d
 from scipy.signal import find_peaks
 
 from ..signal import zero_phase_bandpass, zero_phase_lowpass
@@ -350,20 +352,23 @@ def _refine_minima_rows(Y: np.ndarray, centre: np.ndarray, half: int) -> np.ndar
     return i + np.clip(delta, -0.5, 0.5)
 
 
-def _poly_rss(c: np.ndarray, a: np.ndarray, b: np.ndarray, deg: int) -> np.ndarray:
-    """Residual sum of squares of a degree-``deg`` least-squares polynomial on samples a..b-1.
+@functools.cache
+def _break_bases(S: int, min_len: int) -> np.ndarray:
+    """Orthonormal bases of the two pieces of :func:`_two_line_break` for every break b.
 
-    ``c`` holds prefix sums, shape (2 deg + 1 + deg + 1 + 1, m, S + 1): Σk^i (i ≤ 2 deg), then
-    Σk^i y (i ≤ deg), then Σy², so any segment's normal equations cost O(1).
+    Returns P (S, B, 5): ``P[:, i, :3]`` spans the polynomials of degree ≤ 2 on samples
+    0..b-1 and ``P[:, i, 3:]`` those of degree ≤ 1 on b..S-1 (zero elsewhere), for the
+    breaks b = min_len .. S - min_len. They depend on the window only, not on the stroke, so
+    each stroke's residuals for all breaks are one matrix product.
     """
-    p = deg + 1
-    seg = c[..., b] - c[..., a]  # (n_sums, m, n_breaks)
-    G = np.stack([np.stack([seg[i + j] for j in range(p)], -1) for i in range(p)], -2)
-    r = np.stack([seg[2 * deg + 1 + i] for i in range(p)], -1)
-    # Scale-free ridge: a segment too short for its degree must not break the solve.
-    G = G + 1e-9 * np.trace(G, axis1=-2, axis2=-1)[..., None, None] * np.eye(p)
-    coef = np.linalg.solve(G, r[..., None])[..., 0]
-    return seg[-1] - np.sum(coef * r, axis=-1)
+    breaks = range(min_len, S - min_len + 1)
+    P = np.zeros((S, len(breaks), 5))
+    k = np.arange(S, dtype=float)
+    for i, b in enumerate(breaks):
+        P[:b, i, :3] = np.linalg.qr(np.vander(k[:b] - 0.5 * (b - 1), 3))[0]
+        P[b:, i, 3:] = np.linalg.qr(np.vander(k[b:] - 0.5 * (S + b - 1), 2))[0]
+    P.setflags(write=False)
+    return P
 
 
 def _two_line_break(seg: np.ndarray, min_len: int = 4) -> np.ndarray:
@@ -373,17 +378,15 @@ def _two_line_break(seg: np.ndarray, min_len: int = 4) -> np.ndarray:
 
     Returns the break as a fractional index b - 1/2 (between samples b - 1 and b), where the
     left piece covers samples < b; refined by a parabola through the RSS at b - 1, b, b + 1.
+    The residual sum of squares of each piece is ``|y|² − |Qᵀy|²`` with Q an orthonormal
+    basis of its polynomials (:func:`_break_bases`).
     """
     m, S = seg.shape
-    k = np.arange(S, dtype=float)
-    sums = [np.broadcast_to(k**i, seg.shape) for i in range(5)]
-    sums += [seg * k**i for i in range(3)] + [seg * seg]
-    c = np.concatenate([np.zeros((len(sums), m, 1)), np.cumsum(np.stack(sums), axis=2)], axis=2)
     b = np.arange(min_len, S - min_len + 1)
-    zero, end = np.zeros_like(b), np.full_like(b, S)
-    left = _poly_rss(c, zero, b, 2)
-    right = _poly_rss(np.concatenate([c[:3], c[5:7], c[8:]]), b, end, 1)
-    r = left + right  # (m, n_breaks)
+    P = _break_bases(S, min_len)
+    # einsum, not matmul: BLAS would start threads for this small product.
+    coef = np.einsum("ms,sbc->mbc", seg, P)
+    r = np.einsum("ms,ms->m", seg, seg)[:, None] - np.einsum("mbc,mbc->mb", coef, coef)
     j = np.argmin(r, axis=1)
     rows = np.arange(m)
     r0, r1, r2 = r[rows, np.maximum(j - 1, 0)], r[rows, j], r[rows, np.minimum(j + 1, b.size - 1)]
@@ -469,7 +472,9 @@ def detect_finishes(
     T = np.diff(c)
     n = x.size
     w = max(3, int(round(half_window * fs)))
-    kernel = _jump_kernel(w)
+    # J at every sample at once: J[p] = Σ_k kernel[k + w] x[p + k], k = -w..w-1, the signal
+    # continued by its end values (one pass over the signal instead of one per stroke window).
+    J_all = correlate1d(x, _jump_kernel(w), mode="nearest")
     rows = np.arange(T.size)
 
     def scan(f_lo: np.ndarray, f_hi: np.ndarray, sign: float | None):
@@ -477,8 +482,9 @@ def detect_finishes(
         p_hi = np.maximum(np.floor((c[:-1] + f_hi * T - t[0]) * fs).astype(np.int64), p_lo)
         L = int(np.max(p_hi - p_lo)) + 1
         pos = p_lo[:, None] + np.arange(L)
-        J = x[np.clip(pos[..., None] + np.arange(-w, w), 0, n - 1)] @ kernel  # (strokes, L)
-        A = np.where(pos <= p_hi[:, None], np.abs(J) if sign is None else sign * J, -np.inf)
+        J = J_all[np.clip(pos, 0, n - 1)]  # (strokes, L)
+        inside = (pos <= p_hi[:, None]) & np.isfinite(J)
+        A = np.where(inside, np.abs(J) if sign is None else sign * J, -np.inf)
         j = np.argmax(A, axis=1)
         a0, a1, a2 = A[rows, np.maximum(j - 1, 0)], A[rows, j], A[rows, np.minimum(j + 1, L - 1)]
         a0, a2 = np.where(np.isfinite(a0), a0, a1), np.where(np.isfinite(a2), a2, a1)
@@ -486,7 +492,10 @@ def detect_finishes(
         delta = np.where(curv < 0, 0.5 * (a0 - a2) / np.where(curv < 0, curv, -1.0), 0.0)
         # The break at position p lies between samples p - 1 and p.
         t_break = t[0] + (pos[rows, j] + np.clip(delta, -0.5, 0.5) - 0.5) / fs
-        typical = np.nanmedian(np.where(np.isfinite(A), np.abs(J), np.nan), axis=1)
+        # Median |J| over each window: its valid entries sort first (+inf after them).
+        s = np.sort(np.where(inside, np.abs(J), np.inf), axis=1)
+        k = np.count_nonzero(inside, axis=1)
+        typical = 0.5 * (s[rows, (k - 1) // 2] + s[rows, k // 2])
         return (t_break - c[:-1]) / T, J[rows, j], a1 / np.maximum(typical, 1e-300)
 
     frac, jump, contrast = scan(np.full(T.size, search[0]), np.full(T.size, search[1]), None)
@@ -513,6 +522,21 @@ def _running_median(frac: np.ndarray, found: np.ndarray, default: float) -> np.n
     idx = np.arange(frac.size)
     filled = np.interp(idx, idx[found], frac[found])
     return median_filter(filled, size=11, mode="nearest")
+
+
+def _at_times(x: np.ndarray, t0: float, fs: float, tq: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` (c, n), sampled at ``t0 + k / fs``, linearly interpolated at the times
+    ``tq`` (any shape; constant beyond the ends, as ``np.interp``): (c, *tq.shape).
+
+    Index arithmetic on the uniform grid, one gather for all rows, instead of a binary search
+    per query point and row.
+    """
+    n = x.shape[1]
+    pos = (tq - t0) * fs
+    i = np.clip(np.floor(pos), 0, max(n - 2, 0)).astype(np.int64)
+    frac = np.clip(pos - i, 0.0, 1.0)
+    x0 = x[:, i]
+    return x0 + frac * (x[:, np.minimum(i + 1, n - 1)] - x0)
 
 
 def segment(
@@ -573,14 +597,14 @@ def segment(
     StrokeSet
     """
     t = np.asarray(t, dtype=float)
-    chans = np.column_stack([np.asarray(v, dtype=float) for v in (surge_acc, pitch, pitch_rate)])
-    if chans.shape[0] != t.size:
-        raise ValueError(f"signals must have {t.size} samples like t, got {chans.shape[0]}")
+    chans = np.stack([np.asarray(v, dtype=float) for v in (surge_acc, pitch, pitch_rate)])
+    if chans.shape[1] != t.size:
+        raise ValueError(f"signals must have {t.size} samples like t, got {chans.shape[1]}")
     lo, hi = _check_rate_range(rate_range)
     if catches is None:
-        catches = detect_catches(t, chans[:, 0], fs, (lo, hi))
+        catches = detect_catches(t, chans[0], fs, (lo, hi))
     c = np.asarray(catches, dtype=float)
-    t_fin, found = detect_finishes(t, chans[:, 0], c, fs, default_fraction=default_fraction)
+    t_fin, found = detect_finishes(t, chans[0], c, fs, default_fraction=default_fraction)
     T = np.diff(c)
     ok = (T >= 0.5 * 60.0 / hi) & (T <= 1.5 * 60.0 / lo)
     t0, T, t_fin, found = c[:-1][ok], T[ok], t_fin[ok], found[ok]
@@ -617,19 +641,16 @@ def segment(
             ],
             axis=1,
         )
-        integ = np.concatenate(
-            [np.zeros((1, 3)), np.cumsum(0.5 * (chans[1:] + chans[:-1]), axis=0) / fs]
-        )
-        hi_t, lo_t = tq + 0.5 * cell, tq - 0.5 * cell
-        curves = np.stack(
-            [
-                (np.interp(hi_t, t, integ[:, j]) - np.interp(lo_t, t, integ[:, j])) / cell
-                for j in range(3)
-            ],
-            axis=-1,
-        )
+        integ = np.empty_like(chans)
+        integ[:, 0] = 0.0
+        np.cumsum(chans[:, 1:] + chans[:, :-1], axis=1, out=integ[:, 1:])
+        integ *= 0.5 / fs
+        curves = _at_times(integ, t[0], fs, tq + 0.5 * cell)
+        curves -= _at_times(integ, t[0], fs, tq - 0.5 * cell)
+        curves /= cell
     else:
-        curves = np.stack([np.interp(tq, t, chans[:, j]) for j in range(3)], axis=-1)
+        curves = _at_times(chans, t[0], fs, tq)
+    curves = np.moveaxis(curves, 0, -1)
 
     covs = {}
     for name, v in (covariates or {}).items():
