@@ -141,16 +141,16 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     cos = jnp.cos(2.0 * jnp.pi * f[:, None] * t[None, :])
     sin = jnp.sin(2.0 * jnp.pi * f[:, None] * t[None, :])
 
-    def power(x):  # |∫ x e^{-iωt} dt|² per harmonic
-        wx = (wn * (x - tmean(x, wn, period)))[None, :]
-        return jnp.sum(wx * cos, axis=1) ** 2 + jnp.sum(wx * sin, axis=1) ** 2
+    # |∫ x e^{-iωt} dt|² per harmonic, of acceleration and pitch rate together: one pass over
+    # the cos/sin tables (XLA would otherwise recompute them for each signal's reductions).
+    wx = jnp.stack([wn * (x - tmean(x, wn, period)) for x in (acc, rate)])[:, None, :]
+    p_acc, p_rate = jnp.sum(wx * cos[None], axis=2) ** 2 + jnp.sum(wx * sin[None], axis=2) ** 2
 
     # Jerk from the band-limited acceleration (Parseval): the model's slide acceleration jumps
     # at catch and finish, so a pointwise derivative would grow without bound with resolution.
     jerk_band = f <= jnp.minimum(f_nyq, JERK_BAND_HZ)
-    jerk_ms = 2.0 * jnp.sum(jnp.where(jerk_band, (2.0 * jnp.pi * f) ** 2 * power(acc), 0.0))
+    jerk_ms = 2.0 * jnp.sum(jnp.where(jerk_band, (2.0 * jnp.pi * f) ** 2 * p_acc, 0.0))
     jerk_rms = jnp.sqrt(jerk_ms) / period
-    p_rate = power(rate)
     hf = usable & (f >= HF_BAND_HZ[0])
     hf_energy = jnp.sum(jnp.where(hf, p_rate, 0.0)) / jnp.sum(jnp.where(usable, p_rate, 0.0))
 
@@ -174,6 +174,9 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     }
 
 
+_CHUNK = 128  # strokes per call of the batched features in features_table
+
+
 @partial(jax.jit, static_argnames=("n_drive",))
 def _batched(curves, period, drive_fraction, n_drive: int):
     return jax.vmap(partial(stroke_features, n_drive=n_drive))(curves, period, drive_fraction)
@@ -189,15 +192,26 @@ def features_table(strokes) -> dict[str, np.ndarray]:
 
     if tuple(strokes.channels) != CHANNELS:
         raise ValueError(f"StrokeSet channels {strokes.channels} must be {CHANNELS}")
-    if strokes.n_strokes == 0:
+    m = strokes.n_strokes
+    if m == 0:
         return {name: np.zeros(0) for name in FEATURES}
-    out = _batched(
-        jnp.asarray(strokes.curves, dtype=float),
-        jnp.asarray(strokes.period, dtype=float),
-        jnp.asarray(strokes.drive_fraction, dtype=float),
-        strokes.n_drive,
-    )
-    return {name: np.asarray(out[name]) for name in FEATURES}
+    # Fixed-size chunks (the last one padded with a harmless dummy stroke): one compilation
+    # for recordings of every length, and intermediates (chunk × harmonics × phase) that stay
+    # in cache, ~2x faster than one batch of all strokes. Per stroke the result is the same.
+    size = -(-m // _CHUNK) * _CHUNK
+    curves = np.zeros((size,) + strokes.curves.shape[1:])
+    curves[:m] = strokes.curves
+    period = np.ones(size)
+    period[:m] = strokes.period
+    frac = np.full(size, 0.5)
+    frac[:m] = strokes.drive_fraction
+    outs = [
+        _batched(
+            curves[i : i + _CHUNK], period[i : i + _CHUNK], frac[i : i + _CHUNK], strokes.n_drive
+        )
+        for i in range(0, size, _CHUNK)
+    ]
+    return {name: np.concatenate([np.asarray(o[name]) for o in outs])[:m] for name in FEATURES}
 
 
 def simulated_curves(stroke, p):
