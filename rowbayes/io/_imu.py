@@ -813,9 +813,31 @@ def _clean(
     )
 
 
-def _norm_rows(v: np.ndarray) -> np.ndarray:
-    """Euclidean norm of the columns of a (3, n) array (rows contiguous: 3 vector passes)."""
-    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+def _norm2_rows(v: np.ndarray) -> np.ndarray:
+    """Squared Euclidean norm of the columns of a (3, n) array (a new array)."""
+    s = v[0] * v[0]
+    s += v[1] * v[1]
+    s += v[2] * v[2]
+    return s
+
+
+def _norm_quantiles(v: np.ndarray, qs) -> list[float]:
+    """Quantiles (numpy's default, linear) of the column norms of a (3, n) array.
+
+    The squared norms are partitioned in place at the few order statistics needed and only
+    those are square-rooted: the norm is monotone in its square.
+    """
+    s = _norm2_rows(v)
+    n = s.size
+    pos = [q * (n - 1) for q in qs]
+    ks = sorted({int(np.floor(p)) for p in pos} | {int(np.ceil(p)) for p in pos})
+    s.partition(ks)
+    x = {k: float(np.sqrt(s[k])) for k in ks}
+    out = []
+    for p in pos:
+        lo, hi = int(np.floor(p)), int(np.ceil(p))
+        out.append(x[lo] + (p - lo) * (x[hi] - x[lo]))
+    return out
 
 
 def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
@@ -824,7 +846,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
     ``acc`` and ``gyro`` are (3, n): the channels as rows.
     """
     # Median, not mean: a few spikes (oar clunks, knocks) must not decide the unit.
-    a = float(np.median(_norm_rows(acc)))
+    (a,) = _norm_quantiles(acc, [0.5])
     skip = "pass check_units=False to skip this check"
     if not (G0 / 2.5 <= a <= 2.5 * G0):
         if accel_unit == "m/s2" and 1 / 2.5 <= a <= 2.5:
@@ -850,8 +872,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
             column="ax, ay, az",
             fix=f"check accel_unit, or {skip}",
         )
-    w = _norm_rows(gyro)
-    w_med, w_99 = float(np.median(w)), float(np.quantile(w, 0.99))
+    w_med, w_99 = _norm_quantiles(gyro, [0.5, 0.99])
     # No boat turns at 20 rad/s (1150 deg/s); 70 rad/s is beyond any gyro's range in rad/s.
     if w_med > 20.0 or w_99 > 70.0:
         if gyro_unit == "rad/s":

@@ -280,7 +280,7 @@ def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float
     dec = max(1, int(fs / (100.0 * crossover_hz)))
     u_blocks = _block_mean_rows(u, dec)
 
-    def fuse(rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def fuse(rates: np.ndarray, with_rate: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         # angle = ∫rate + LP(tilt_acc − ∫rate), which equals LP(tilt_acc) + HP(∫rate) because
         # HP = 1 − LP for this pair; the difference is a slow drift plus the stroke-rate surge
         # contamination, so after removing its linear trend (the gyro bias, exactly) an even
@@ -293,18 +293,24 @@ def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float
         slope = np.einsum("ki,i->k", d, u) / uu
         mean = d.mean(axis=1)
         # Block means of d − trend, the trend's (it is linear in u) taken analytically.
-        blocks = _block_mean_rows(d, dec) - (mean[:, None] + slope[:, None] * u_blocks)
-        low = zero_phase_lowpass(blocks, fs / dec, crossover_hz, order, axis=1, padtype="even")
+        trend = mean[:, None] + slope[:, None] * u_blocks
+        low = zero_phase_lowpass(
+            _block_mean_rows(d, dec) - trend, fs / dec, crossover_hz, order, axis=1, padtype="even"
+        )
+        # The trend goes back with the low-passed part: interpolating a line is exact, and the
+        # ends continue along it, so angle = ∫rate + trend + LP(d − trend) in one pass.
+        du = 2.0 / max(n - 1, 1)  # u per sample
+        angle = _upsample_centres(low + trend, dec, n, slope=slope * du)
+        angle += ang
+        if not with_rate:
+            return angle, None
         low_rate = np.gradient(low, axis=1) * (fs / dec)
-        angle = _upsample_centres(low, dec, n)
-        angle += slope[:, None] * u
-        angle += mean[:, None] + ang
-        rate = _upsample_centres(low_rate, dec, n)
-        rate += (slope * (2.0 * fs / max(n - 1, 1)))[:, None] + rates
+        rate = _upsample_centres(low_rate + (slope * du * fs)[:, None], dec, n)
+        rate += rates
         return angle, rate
 
     p, q, r = gyro
-    angles, _ = fuse(np.stack([p, -q]))
+    angles, _ = fuse(np.stack([p, -q]), with_rate=False)  # first pass: angles only
     phi, theta = angles
     # Euler-angle rates (aerospace pitch θ' = −θ); bow-up θ̇ = −θ̇'.
     sin_phi, cos_phi = np.sin(phi), np.cos(phi)

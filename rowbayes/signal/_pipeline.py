@@ -172,14 +172,16 @@ def hull_signals(
 
     # 2. Gyro bias from rest, where there is any.
     sb = _static_bias_rows(res.x, fs)
-    imu = res.x - np.concatenate([np.zeros(3), sb.gyro_bias])[:, None]
+    imu = res.x  # this function's own array (raw above, or the interpolated copy): in place
+    if sb.found:
+        imu[3:] -= sb.gyro_bias[:, None]
     report |= {
         "bias_found": sb.found,
         "gyro_bias": sb.gyro_bias.tolist(),
         "still_samples": int(sb.still.sum()),
     }
 
-    # 3. Robust clipping of spikes (in place: imu is this function's own array).
+    # 3. Robust clipping of spikes (in place too).
     imu, n_clip = _clip_rows(imu, clip_k, out=imu)
     report["clipped"] = dict(
         zip(("ax", "ay", "az", "gx", "gy", "gz"), n_clip.tolist(), strict=True)

@@ -47,13 +47,30 @@ def _block_mean_rows(x: np.ndarray, q: int) -> np.ndarray:
     return np.einsum("...mq->...m", x[..., : m * q].reshape(x.shape[:-1] + (m, q))) / q
 
 
-def _upsample_centres(c: np.ndarray, q: int, n: int) -> np.ndarray:
+def _upsample_centres(c: np.ndarray, q: int, n: int, slope=None) -> np.ndarray:
     """Linear interpolation from block centres back to every sample, along the last axis.
 
     ``c[..., k]`` belongs to the centre ``(k + 1/2) q - 1/2`` of block k (:func:`_block_mean_rows`);
     the result at sample i in 0..n-1 is ``np.interp(i, centres, c)`` (constant beyond the first
-    and last centre), computed as one broadcast per block instead of a search per sample.
+    and last centre), computed with repeats instead of a search per sample. With ``slope``
+    (per sample, one per row) the ends continue along that slope instead of staying constant,
+    so that a linear trend added to ``c`` comes back exactly.
     """
+    out = _upsample_hold(c, q, n)
+    if slope is not None and n:
+        m = c.shape[-1]
+        o = 0.5 * (q - 1) if q > 1 else 0.0
+        first = int(np.floor(o)) + 1 if q > 1 else 1
+        stop = min(n, first + (m - 1) * max(q, 1)) if q > 1 else min(n, m)
+        s = np.asarray(slope, dtype=float)[..., None]
+        i = np.arange(n, dtype=float)
+        out[..., :first] += s * (i[:first] - o)
+        out[..., stop:] += s * (i[stop:] - (o + (m - 1) * max(q, 1)))
+    return out
+
+
+def _upsample_hold(c: np.ndarray, q: int, n: int) -> np.ndarray:
+    """:func:`_upsample_centres` with constant ends."""
     m = c.shape[-1]
     lead = c.shape[:-1]
     out = np.empty(lead + (n,))
@@ -67,11 +84,15 @@ def _upsample_centres(c: np.ndarray, q: int, n: int) -> np.ndarray:
         return out
     o = 0.5 * (q - 1)  # first centre
     first = int(np.floor(o)) + 1  # first sample after it
-    w = (np.arange(q) + first - o) / q  # weight of the right centre, same for every block
-    body = c[..., :-1, None] + w * (c[..., 1:] - c[..., :-1])[..., None]  # (..., m - 1, q)
     stop = min(n, first + (m - 1) * q)
+    k = stop - first
+    # Between centres j and j + 1 the weight of the right one runs through the same q values;
+    # repeat/tile keep every pass long and contiguous (a (m, q) broadcast would loop over q).
+    w = np.tile((np.arange(q) + first - o) / q, m - 1)[:k]
+    body = out[..., first:stop]
+    np.multiply(np.repeat(np.diff(c, axis=-1), q, axis=-1)[..., :k], w, out=body)
+    body += np.repeat(c[..., :-1], q, axis=-1)[..., :k]
     out[..., :first] = c[..., :1]
-    out[..., first:stop] = body.reshape(lead + (-1,))[..., : stop - first]
     out[..., stop:] = c[..., -1:]
     return out
 

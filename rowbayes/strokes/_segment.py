@@ -67,7 +67,8 @@ def _local_period(x: np.ndarray, fs: float, rate_range, window_s: float, hop_s: 
         starts = np.append(starts, n - W)
     frames = sliding_window_view(x, W)[starts]
     frames = frames - frames.mean(axis=1, keepdims=True)
-    nfft = next_fast_len(2 * W)
+    # Zero padding to W + the longest lag needed is enough for a linear autocorrelation there.
+    nfft = next_fast_len(W + lag_hi + 2)
     acf = irfft(np.abs(rfft(frames, nfft, axis=1)) ** 2, nfft, axis=1)[:, : lag_hi + 2]
     acf = acf / np.maximum(acf[:, :1], 1e-300)
     seg = acf[:, lag_lo : lag_hi + 1]
@@ -622,33 +623,33 @@ def segment(
     i0 = np.searchsorted(t, t0, side="left")
     i1 = np.searchsorted(t, t0 + T, side="left")
     for name, mask in (("gap", gap), ("saturated", saturated)):
-        if mask is not None:
+        if mask is not None and np.any(mask):
             cnt = np.concatenate([[0], np.cumsum(np.asarray(mask, dtype=bool))])
             quality |= np.where(cnt[i1] - cnt[i0] > 0, QUALITY_FLAGS[name], 0)
 
     u_d, u_r = phase_grid(n_drive, n_recovery)
     dur_d, dur_r = d * T, (1 - d) * T
-    tq = np.concatenate(
-        [t0[:, None] + u_d * dur_d[:, None], (t0 + dur_d)[:, None] + u_r * dur_r[:, None]], axis=1
-    )
     if antialias:
         # Each grid value is the mean over its own cell (a boxcar as wide as the grid spacing),
         # from differences of the running integral: no aliasing of noise above the grid's rate.
-        cell = np.concatenate(
-            [
-                np.repeat((dur_d / n_drive)[:, None], n_drive, axis=1),
-                np.repeat((dur_r / n_recovery)[:, None], n_recovery, axis=1),
-            ],
-            axis=1,
-        )
+        # Neighbouring cells of a phase share their edges: n + 1 edges for n points.
+        cd, cr = dur_d / n_drive, dur_r / n_recovery
+        edges_d = t0[:, None] + (np.arange(n_drive + 1) - 0.5) * cd[:, None]
+        edges_r = (t0 + dur_d)[:, None] + (np.arange(n_recovery + 1) - 0.5) * cr[:, None]
         integ = np.empty_like(chans)
         integ[:, 0] = 0.0
         np.cumsum(chans[:, 1:] + chans[:, :-1], axis=1, out=integ[:, 1:])
         integ *= 0.5 / fs
-        curves = _at_times(integ, t[0], fs, tq + 0.5 * cell)
-        curves -= _at_times(integ, t[0], fs, tq - 0.5 * cell)
-        curves /= cell
+        at_d = _at_times(integ, t[0], fs, edges_d)  # (3, m, n_drive + 1)
+        at_r = _at_times(integ, t[0], fs, edges_r)
+        curves = np.concatenate(
+            [np.diff(at_d, axis=-1) / cd[:, None], np.diff(at_r, axis=-1) / cr[:, None]], axis=-1
+        )
     else:
+        tq = np.concatenate(
+            [t0[:, None] + u_d * dur_d[:, None], (t0 + dur_d)[:, None] + u_r * dur_r[:, None]],
+            axis=1,
+        )
         curves = _at_times(chans, t[0], fs, tq)
     curves = np.moveaxis(curves, 0, -1)
 
