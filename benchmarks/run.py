@@ -222,7 +222,12 @@ def measure_peer_eight(cfg: Config) -> str:
 
 
 def measure_pipeline(cfg: Config) -> str:
-    """Read -> features on one hour of 100 Hz hull IMU (seed mock-real noise), both pipelines."""
+    """Read -> features on one hour of 100 Hz hull IMU (seed mock-real noise), both pipelines.
+
+    Both are timed the same way: best of at least 5 repeats (the seed's take seconds each,
+    so the default 1 s minimum would give it 3 tries on a busy machine); rowbayes' first call
+    in the process, which compiles the JAX features, is reported separately.
+    """
     import tempfile
 
     import jax
@@ -241,25 +246,27 @@ def measure_pipeline(cfg: Config) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "A01_hour.csv"
         pd.DataFrame({k: np.asarray(v) for k, v in imu.items()}).to_csv(path, index=False)
-        analyze_file(path)  # warm-up: JIT compilation of the features
-        t0 = time.perf_counter()
+        first_s = first_call(lambda: analyze_file(path))  # JIT compilation of the features
         df, _ = analyze_file(path)
-        ours = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        reps = Config(cfg.min_time, max(cfg.min_repeats, 5)) if cfg.min_time >= 1.0 else cfg
+        ours = time_call(lambda: analyze_file(path), reps).best
         out = seed.process_imu_csv(str(path), fs=100.0)
-        theirs = time.perf_counter() - t0
+        theirs = time_call(lambda: seed.process_imu_csv(str(path), fs=100.0), reps).best
     return (
         f"pipeline read->features, {seconds / 3600:.3g} h at 100 Hz ({n} samples): rowbayes "
-        f"{ours:.2f} s ({n / ours / 1e6:.2f} M samples/s, {len(df)} strokes), seed "
-        f"{theirs:.2f} s ({n / theirs / 1e6:.2f} M samples/s, {out['stroke_idx'].size} "
-        f"catches); target one hour < 1 s and >= 10x: "
+        f"{ours:.3f} s ({n / ours / 1e6:.2f} M samples/s, {len(df)} strokes; first call incl. "
+        f"JIT {first_s:.2f} s), seed {theirs:.2f} s ({n / theirs / 1e6:.2f} M samples/s, "
+        f"{out['stroke_idx'].size} catches); target one hour < 1 s and >= 10x: "
         f"{'met' if ours < 1.0 and theirs / ours >= 10 else 'NOT met'}, ratio={theirs / ours:.1f}"
     )
 
 
 def measure_cohort_fit(cfg: Config) -> str:
     """The seed cohort (36 athletes, ~19 strokes each, mock-real noise): hierarchical NUTS
-    (4 chains) vs the seed's least-squares SysID of one athlete (max_nfev=6)."""
+    (4 chains) vs the seed's least-squares SysID of one athlete (max_nfev=6). Also reports how
+    often the 90% intervals cover the cohort's true parameters (features from the pipeline,
+    so this measures the model's fit to real-pipeline data, not only the sampler)."""
+    import numpy as np
     import pandas as pd
     import seed_listing as seed
 
@@ -267,6 +274,7 @@ def measure_cohort_fit(cfg: Config) -> str:
 
     root = Path(__file__).resolve().parents[1]
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
+    truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     draws = 100 if cfg.min_time < 1.0 else 500
     t0 = time.perf_counter()
@@ -274,6 +282,13 @@ def measure_cohort_fit(cfg: Config) -> str:
     ours = time.perf_counter() - t0
     g = fit.gate
     ess_s = g.min_ess_bulk / ours
+    post = fit.tree["posterior"].to_dataset()
+    cover = []
+    for name in ("recovery_blend", "alpha", "thrust_scale"):
+        x = post[name].stack(sample=("chain", "draw")).transpose("athlete", "sample").values
+        lo, hi = np.quantile(x, [0.05, 0.95], axis=1)
+        t = truth.loc[list(post["athlete"].values), name].to_numpy()
+        cover.append(f"{name} {int(np.sum((t >= lo) & (t <= hi)))}/{len(t)}")
 
     mp = seed.run_all_multibody_params()
     out = seed.simulate_multibody(mp, t_end=18.0, dt=4e-3)
@@ -285,8 +300,9 @@ def measure_cohort_fit(cfg: Config) -> str:
         f"seed cohort, 36 athletes x ~19 strokes: rowbayes NUTS 4 chains x {draws} draws "
         f"(+{draws} warmup) {ours:.1f} s incl. compile, gate {'passed' if g.passed else 'FAILED'}"
         f" (max R-hat {g.max_rhat:.3f}, min bulk ESS {g.min_ess_bulk:.0f}, "
-        f"{g.n_divergent} divergences), {ess_s:.2f} min-ESS/s; seed least_squares SysID of ONE "
-        f"athlete (max_nfev=6, point estimate) {theirs:.1f} s; target cohort <= one seed fit: "
+        f"{g.n_divergent} divergences), {ess_s:.2f} min-ESS/s, 90% intervals cover the truth: "
+        f"{', '.join(cover)}; seed least_squares SysID of ONE athlete (max_nfev=6, point "
+        f"estimate) {theirs:.1f} s; target cohort <= one seed fit: "
         f"{'met' if ours <= theirs else 'NOT met'}, ratio={theirs / ours:.3f}"
     )
 
