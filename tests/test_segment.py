@@ -136,9 +136,11 @@ def _score(ss: StrokeSet, true_c, true_T, t_end):
 
 # (session, corruption, key, rate check). "all": every stroke's rate within 1 %. "bound": at
 # the WORSE noise the catch timing of an eight is at its Cramér–Rao bound of ~3.4 ms (σ of a
-# period ≈ 4.9 ms), which puts 1 % of a 1.58 s period at ~3.3σ: ≥ 98 % of the strokes within
-# 1 % and all within 1.5 %. "step": the 8+ at 28 spm has a shallow catch and the stroke across
-# the step change of rate is half one rate, half the other: ≥ 95 % within 1 %, all within 2 %.
+# period ≈ 4.9 ms), which puts 1 % of a 1.58 s period at ~3.3σ: every stroke within 1 % here
+# (at most 0.63 % and 0.76 % for these keys), though 3 of 50 other noise draws of these
+# ~67-stroke sessions have one stroke just above it (1.01–1.07 %). "step": the 8+ at 28 spm has
+# a shallow catch and the stroke across the step change of rate is half one rate, half the
+# other: ≥ 95 % within 1 %, all within 2 %.
 SCENARIOS = [
     ("seed", SEED_MOCK_REAL, 0, "all"),
     ("seed", SEED_MOCK_REAL, 1, "all"),
@@ -154,7 +156,7 @@ SCENARIOS = [
     ("seed 24->36 spm", WORSE, 6, "all"),
     ("8+ 28->40 spm", SEED_MOCK_REAL, 7, "step"),
 ]
-RATE_CHECKS = {"all": (1.0, 0.01), "bound": (0.98, 0.015), "step": (0.95, 0.02)}
+RATE_CHECKS = {"all": (1.0, 0.01), "bound": (1.0, 0.01), "step": (0.95, 0.02)}
 
 
 def _scenario_id(s):

@@ -311,9 +311,18 @@ def _clip_rows(x: np.ndarray, k: float, max_stat_samples: int = 65536, out=None)
     med = np.median(sub, axis=1, keepdims=True)
     sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=1, keepdims=True)
     half = np.where(sd > 0, k * sd, np.inf)
-    lo, hi = med - half, med + half
-    counts = np.count_nonzero(x < lo, axis=1) + np.count_nonzero(x > hi, axis=1)
-    return np.clip(x, lo, hi, out=out), counts
+    lo, hi = (med - half)[:, 0], (med + half)[:, 0]
+    # Spikes are rare: rows whose extremes are inside the band need neither count nor clip.
+    if out is None:
+        out = x.copy()
+    elif out is not x:
+        out[...] = x
+    counts = np.zeros(x.shape[0], dtype=np.int64)
+    inside = (x.min(axis=1) >= lo) & (x.max(axis=1) <= hi)
+    for i in np.flatnonzero(~inside).tolist():
+        counts[i] = np.count_nonzero(x[i] < lo[i]) + np.count_nonzero(x[i] > hi[i])
+        np.clip(x[i], lo[i], hi[i], out=out[i])
+    return out, counts
 
 
 def _sos(fs: float, cutoff, btype: str, order: int) -> np.ndarray:

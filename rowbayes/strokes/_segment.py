@@ -306,7 +306,7 @@ def _align_to_template(
     # so take the running median of it within each rate block.
     for b in np.unique(block):
         sel = block == b
-        event[sel] = median_filter(event[sel], size=2 * n_event + 1, mode="nearest")
+        event[sel] = _running_median_clipped(event[sel], n_event)
     fi = i_c + lag + np.clip(frac, -0.5, 0.5) + event
     # The catch where the rate steps ends a stroke of one rate and starts one of the other, so
     # its window matches neither block's template; time it on its own window instead.
@@ -315,6 +315,19 @@ def _align_to_template(
         own = views[first, K]
         fi[first] = i_c[first] + (_catch_event(own, before, K, h) - before)
     return fi
+
+
+def _running_median_clipped(x: np.ndarray, half: int) -> np.ndarray:
+    """Median of x[k - half .. k + half] for every k, the window cut at the ends.
+
+    Not padded (``median_filter``'s ``mode="nearest"`` would count the first or last value
+    ``half`` extra times, so that a few odd values at an end become the median there).
+    """
+    m = x.size
+    out = median_filter(x, size=2 * half + 1, mode="nearest")
+    for k in [*range(min(half, m)), *range(max(half, m - half), m)]:
+        out[k] = np.median(x[max(0, k - half) : k + half + 1])
+    return out
 
 
 def _catch_event(tmpl: np.ndarray, centre: int, K: int, h: int) -> np.ndarray:
