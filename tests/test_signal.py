@@ -86,6 +86,21 @@ def test_resample_uniform_sorts_drops_repeats_and_nan():
         resample_uniform(t, x, 0.0)
 
 
+def test_resample_uniform_on_its_own_grid():
+    """Samples already on the grid come back as they are (as a copy); jittered ones are
+    interpolated with the same result as np.interp."""
+    t = 3.0 + np.arange(400) / FS
+    x = np.column_stack([np.sin(t), np.cos(3 * t)])
+    t_u, x_u = resample_uniform(t, x, FS)
+    np.testing.assert_array_equal(x_u, x)
+    assert not np.shares_memory(x_u, x)
+    rng = np.random.default_rng(3)
+    tj = np.sort(t + rng.uniform(-2e-3, 2e-3, t.size))
+    t_u, x_u = resample_uniform(tj, np.column_stack([np.sin(tj), np.cos(3 * tj)]), FS)
+    for j, f in enumerate((np.sin, lambda s: np.cos(3 * s))):
+        np.testing.assert_allclose(x_u[:, j], np.interp(t_u, tj, f(tj)), rtol=0, atol=1e-14)
+
+
 def test_gap_mask_flags_only_long_gaps():
     t = np.concatenate([np.arange(0.0, 1.0, 0.01), np.arange(1.3, 2.0, 0.01)])
     t_u = np.arange(0.0, 1.99, 0.01)
@@ -312,6 +327,24 @@ def test_hull_signals_report_and_masks(session):
     hs2 = hull_signals(t, acc, gyro, FS, R=hs.R)
     np.testing.assert_allclose(hs2.surge_acc, hs.surge_acc)
     assert hs2.report["mount"]["estimated"] is False
+
+
+def test_hull_signals_takes_a_given_saturation_mask(session):
+    """A raw mask from the reader (rowbayes.io.Recording.saturated) is carried to the grid
+    like the detected one; a mask of the wrong length is an error."""
+    p, tr, imu = session
+    corr = dataclasses.replace(SEED_MOCK_REAL, jitter_sd=0.002, drop_prob=0.05, accel_range=4.0)
+    t, acc, gyro = _arrays(corrupt_imu(jax.random.key(6), imu, corr))
+    detected = hull_signals(t, acc, gyro, FS)
+    raw = saturation_mask(acc) | saturation_mask(gyro)
+    assert raw.any()
+    given = hull_signals(t, acc, gyro, FS, saturated=raw)
+    np.testing.assert_array_equal(given.saturated, detected.saturated)
+    np.testing.assert_array_equal(given.surge_acc, detected.surge_acc)
+    none = hull_signals(t, acc, gyro, FS, saturated=np.zeros(t.size, dtype=bool))
+    assert not none.saturated.any() and none.report["saturated_samples"] == 0
+    with pytest.raises(ValueError, match="saturated"):
+        hull_signals(t, acc, gyro, FS, saturated=raw[1:])
 
 
 def test_imufusion_orientation_path(session):
