@@ -463,9 +463,9 @@ def _read_csv_arrow(raw: bytes, path, mapping):
     # NaN data cells are missing values (cleaned later); inf and huge ones need the slow path's
     # message. fmax/fmin skip NaN and return it only for an all-NaN file (also sent there).
     hi, lo = np.fmax.reduce(data, axis=None), np.fmin.reduce(data, axis=None)
+    # min and max propagate NaN, and NaN fails every comparison: no missing time passes.
     if not (
-        np.isfinite(t).all()
-        and np.abs(t).max() <= _MAX_ABS_TIME
+        -_MAX_ABS_TIME <= t.min() <= t.max() <= _MAX_ABS_TIME
         and -_MAX_ABS_DATA <= lo <= hi <= _MAX_ABS_DATA
     ):
         return None
