@@ -12,6 +12,10 @@
   mock-real noise (σ_a 0.25 m/s², σ_g 0.018 rad/s, fixed biases, random walks), analysed by
   ``rowbayes.pipeline`` (strokes after the first 10 s). The truth table holds each athlete's
   simulator parameters.
+- ``demo_cohort/``: six athletes of that cohort as raw 40 s hull-IMU sessions (Parquet,
+  float32 channels), one file per athlete (``A01.parquet`` ...), with their truth in
+  ``demo_cohort_truth.csv``:
+  what ``rowbayes demo`` analyses, fits and summarises.
 - ``rowingdata/``: a real Quiske export copied from rowingdata (MIT, with its LICENSE).
 """
 
@@ -52,56 +56,91 @@ ADVANCED_MOCK_REAL = dict(
 _BIASES = {"ax": 0.12, "az": -0.08, "gy": 0.004}
 
 
+def _seed_cohort_session(k: int, blend: float, alpha: float, seconds: float):
+    """Athlete k of the seed cohort: (hull IMU dict, truth row)."""
+    import jax
+    import numpy as np
+
+    from rowbayes.sim import Corruption, corrupt_imu, preset, simulate, synthetic_imu
+
+    rng = np.random.default_rng(1000 + k)
+    rate = 30.0 + rng.normal(0.0, 1.0)
+    scale = 1.0 + 0.05 * rng.normal()
+    p = preset(
+        "seed",
+        F_peak=3200.0 * scale,
+        beta_a=2.6,
+        beta_b=3.2,
+        recovery_shape="blend",
+        recovery_blend=float(blend),
+        alpha=float(alpha),
+        stroke_rate_spm=rate,
+    )
+    imu = synthetic_imu(simulate(p, seconds, 0.01), p)
+    imu = corrupt_imu(jax.random.key(2000 + k), imu, Corruption(**ADVANCED_MOCK_REAL))
+    for ch, bias in _BIASES.items():
+        imu[ch] = imu[ch] + bias
+    truth = {
+        "athlete_id": f"A{k:02d}",
+        "recovery_blend": float(blend),
+        "alpha": float(alpha),
+        "stroke_rate_spm": rate,
+        "thrust_scale": scale,
+    }
+    return imu, truth
+
+
+def _grid():
+    """The cohort's (k, blend, alpha): 6 recovery blends x 6 alpha values, k = 1..36."""
+    import numpy as np
+
+    blends, alphas = np.linspace(0.0, 1.0, 6), np.linspace(1.2, 3.4, 6)
+    return [(6 * i + j + 1, b, a) for i, b in enumerate(blends) for j, a in enumerate(alphas)]
+
+
 def seed_cohort(seconds: float = 50.0):
     """The seed's 36-athlete cohort, analysed: (features table, truth table)."""
     import tempfile
 
-    import jax
-    import numpy as np
     import pandas as pd
 
     from rowbayes.pipeline import analyze_file
-    from rowbayes.sim import Corruption, corrupt_imu, preset, simulate, synthetic_imu
 
     rows, frames = [], []
-    blends, alphas = np.linspace(0.0, 1.0, 6), np.linspace(1.2, 3.4, 6)
-    k = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for b in blends:
-            for a in alphas:
-                k += 1
-                rng = np.random.default_rng(1000 + k)
-                rate = 30.0 + rng.normal(0.0, 1.0)
-                scale = 1.0 + 0.05 * rng.normal()
-                p = preset(
-                    "seed",
-                    F_peak=3200.0 * scale,
-                    beta_a=2.6,
-                    beta_b=3.2,
-                    recovery_shape="blend",
-                    recovery_blend=float(b),
-                    alpha=float(a),
-                    stroke_rate_spm=rate,
-                )
-                imu = synthetic_imu(simulate(p, seconds, 0.01), p)
-                imu = corrupt_imu(jax.random.key(2000 + k), imu, Corruption(**ADVANCED_MOCK_REAL))
-                for ch, bias in _BIASES.items():
-                    imu[ch] = imu[ch] + bias
-                aid = f"A{k:02d}"
-                path = Path(tmp) / f"{aid}_session.csv"
-                pd.DataFrame(imu).to_csv(path, index=False)
-                df, _ = analyze_file(path)
-                frames.append(df[df.t_start >= 10.0])
-                rows.append(
-                    {
-                        "athlete_id": aid,
-                        "recovery_blend": float(b),
-                        "alpha": float(a),
-                        "stroke_rate_spm": rate,
-                        "thrust_scale": scale,
-                    }
-                )
+        for k, b, a in _grid():
+            imu, truth = _seed_cohort_session(k, b, a, seconds)
+            path = Path(tmp) / f"{truth['athlete_id']}_session.csv"
+            pd.DataFrame(imu).to_csv(path, index=False)
+            df, _ = analyze_file(path)
+            frames.append(df[df.t_start >= 10.0])
+            rows.append(truth)
     return pd.concat(frames, ignore_index=True), pd.DataFrame(rows)
+
+
+DEMO_COHORT = HERE / "demo_cohort"
+DEMO_TRUTH = HERE / "demo_cohort_truth.csv"
+#: The demo's six athletes: the diagonal of the seed grid (blend and alpha rise together) and
+#: two off-diagonal corners, so both parameters vary independently.
+DEMO_ATHLETES = (1, 6, 15, 22, 31, 36)
+
+
+def demo_cohort(seconds: float = 40.0):
+    """Raw hull-IMU sessions (Parquet, float32) of six athletes of the seed cohort, for
+    ``rowbayes demo`` to analyse and fit: {file name: table}, and the truth table."""
+    import numpy as np
+    import pandas as pd
+
+    files, rows = {}, []
+    for k, b, a in _grid():
+        if k not in DEMO_ATHLETES:
+            continue
+        imu, truth = _seed_cohort_session(k, b, a, seconds)
+        files[f"{truth['athlete_id']}.parquet"] = pd.DataFrame(
+            {c: np.asarray(v, dtype=np.float64 if c == "t" else np.float32) for c, v in imu.items()}
+        )
+        rows.append(truth)
+    return files, pd.DataFrame(rows)
 
 
 def main(argv=None) -> int:
@@ -119,6 +158,12 @@ def main(argv=None) -> int:
     write_table(features.round(8), COHORT, force=args.force)
     write_table(truth, TRUTH, force=args.force)
     print(f"wrote {COHORT} ({len(features)} strokes) and {TRUTH}")
+    files, truth = demo_cohort()
+    DEMO_COHORT.mkdir(exist_ok=True)
+    for name, table in files.items():
+        write_table(table, DEMO_COHORT / name, force=args.force)
+    write_table(truth, DEMO_TRUTH, force=args.force)
+    print(f"wrote {len(files)} sessions to {DEMO_COHORT} and {DEMO_TRUTH}")
     return 0
 
 

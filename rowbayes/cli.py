@@ -191,7 +191,39 @@ def _cmd_demo(args) -> int:
         "gps_speed",
     ]
     print(table.groupby("session_id")[cols].median().to_string(float_format=lambda x: f"{x:.4g}"))
+    _demo_fit(out)
     return 0
+
+
+def _demo_fit(out: Path) -> None:
+    """analyze -> fit -> summary on the shipped six-athlete cohort, against its known truth."""
+    import pandas as pd
+
+    from ._atomic import write_table
+    from .infer import fit_table, load_model_spec, save_datatree
+    from .pipeline import analyze_file
+
+    root = Path(__file__).resolve().parents[1]
+    files = sorted((root / "data" / "demo_cohort").glob("*.parquet"))
+    truth_path = root / "data" / "demo_cohort_truth.csv"
+    if not files or not truth_path.exists():
+        raise InputError(
+            "demo cohort missing",
+            path=root / "data" / "demo_cohort",
+            fix="run `python data/make_samples.py` from the repository root",
+        )
+    frames = [analyze_file(f)[0] for f in files]
+    table = pd.concat(frames, ignore_index=True)
+    table = table[table.t_start >= 10.0]  # the simulated sessions start from rest
+    write_table(table, out / "demo_cohort_features.csv", force=True)
+    print(f"\n[analyze] demo cohort: {len(table)} strokes of {len(files)} athletes")
+    spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
+    fit = fit_table(table, spec, chains=4, draws=500, warmup=500, seed=0, progress=False)
+    save_datatree(fit.tree, out / "demo_cohort_posterior.nc", force=True)
+    print(f"[fit] {spec.name}: NUTS 4 x 500 draws -> {out / 'demo_cohort_posterior.nc'}")
+    t = pd.read_csv(truth_path).set_index("athlete_id")
+    truth = {(p, a): t.at[a, p] for p in t.columns for a in t.index if p != "stroke_rate_spm"}
+    _print_fit(fit, truth)
 
 
 def _cmd_analyze(args) -> int:
@@ -252,8 +284,31 @@ def _fit_inputs(paths: list[str]):
     return pd.concat(frames, ignore_index=True), ", ".join(str(f) for f in files)
 
 
+def _print_fit(fit, truth=None) -> None:
+    """The summary table on stdout (with a ``truth`` column when known), the gate on stderr."""
+    from .infer import format_gate
+
+    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk", "prior_dominated"]
+    summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
+    summary["prior_dominated"] = summary["prior_dominated"].map(
+        {True: "PRIOR-DOMINATED", False: ""}
+    )
+    if truth is not None:
+        summary.insert(
+            5, "truth", [truth.get((p, a)) for p, a in zip(summary.parameter, summary.athlete)]
+        )
+    print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    if fit.tree.attrs.get("holdout_strokes", 0) and "posterior_predictive" in fit.tree.children:
+        from .infer import predictive_checks
+
+        checks = predictive_checks(fit.tree)
+        print("\nposterior predictive checks on held-out strokes (90 % intervals):")
+        print(checks.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    print(format_gate(fit.gate), file=sys.stderr)
+
+
 def _cmd_fit(args) -> int:
-    from .infer import fit_table, format_gate, load_model_spec, save_datatree
+    from .infer import fit_table, load_model_spec, save_datatree
 
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -273,19 +328,7 @@ def _cmd_fit(args) -> int:
         holdout_every=args.holdout_every,
     )
     save_datatree(fit.tree, out, force=args.force)
-    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk", "prior_dominated"]
-    summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
-    summary["prior_dominated"] = summary["prior_dominated"].map(
-        {True: "PRIOR-DOMINATED", False: ""}
-    )
-    print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    if fit.tree.attrs.get("holdout_strokes", 0) and "posterior_predictive" in fit.tree.children:
-        from .infer import predictive_checks
-
-        checks = predictive_checks(fit.tree)
-        print("\nposterior predictive checks on held-out strokes (90 % intervals):")
-        print(checks.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
-    print(format_gate(fit.gate), file=sys.stderr)
+    _print_fit(fit)
     print(
         f"wrote {out} ({args.method}, {fit.data.n_athletes} athletes, "
         f"{fit.data.n_strokes} strokes)",

@@ -131,6 +131,17 @@ def test_posterior_file_round_trip(recovery, tmp_path):
     np.testing.assert_allclose(post["alpha"].values, fit.tree["posterior"]["alpha"].values)
 
 
+def test_seed_style_cohort_fits_without_divergences():
+    """Six athletes of the seed cohort (pipeline features of mock-real sessions, blends 0-1,
+    α 1.2-3.4) with the shipped config (centred blend and thrust scale): no divergences.
+    (Whether the gate passes is measured on the whole 36-athlete cohort by the benchmark.)"""
+    table = pd.read_csv(Path(__file__).parents[1] / "data" / "seed_cohort_features.csv")
+    table = table[table.athlete_id.isin(["A01", "A06", "A15", "A22", "A31", "A36"])]
+    spec = load_model_spec(MODELS / "seed_hull_imu.toml")
+    fit = fit_table(table, spec, chains=4, draws=200, warmup=200, seed=0, progress=False)
+    assert fit.gate.n_divergent == 0
+
+
 def test_gate_fires_on_a_broken_fit():
     spec = _small_spec()
     tab, _ = _cohort(spec, n_athletes=3, n_strokes=4, seed=5)
@@ -154,8 +165,9 @@ def test_map_is_the_seeds_least_squares_per_athlete():
         rows = data.stroke_athlete == a
         vals = {k: truth[k][a] for k in PARAMS} | {"beta": 0.15}
         mu = np.stack([np.asarray(predict_features(vals, r, spec)) for r in data.pair_rate])
-        res_t = np.where(data.mask[rows], (data.obs[rows] - mu[data.stroke_pair[rows]])
-                         / data.feature_scale, 0.0)
+        res_t = np.where(
+            data.mask[rows], (data.obs[rows] - mu[data.stroke_pair[rows]]) / data.feature_scale, 0.0
+        )
         assert est.cost[a] <= 0.5 * np.sum(res_t**2) * (1 + 1e-6)
     sd = np.sqrt(np.diagonal(est.gn_cov, axis1=1, axis2=2))
     prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in spec.inferred])

@@ -1,5 +1,6 @@
 """Model configs: the shipped ones load; a bad one names the offending key."""
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -60,6 +61,18 @@ def _base():
             "outside its range",
         ),
         (lambda d: d["model"].update(overrides={}), "model.overrides", "not 'blend'"),
+        (
+            lambda d: d["parameters"]["alpha"].update(centered="yes"),
+            "parameters.alpha.centered",
+            "true or false",
+        ),
+        (
+            lambda d: d["parameters"].update(
+                alpha={"level": "pooled", "loc": [0.8, 0.5], "centered": True}
+            ),
+            "parameters.alpha.centered",
+            "only athlete-level",
+        ),
     ],
 )
 def test_bad_config_names_the_key(edit, key, words):
@@ -92,7 +105,10 @@ def test_cohort_data_bins_rates_and_masks_missing_features():
     data = cohort_data(tab, spec)
     assert data.athlete_ids == ("a", "b")
     assert len(data.pair_rate) == 3  # a@24, a@30, b@30
-    assert not data.mask[1, spec.features.index("gps_speed")] and data.mask.sum() == 5 * 7 - 1
+    assert (
+        not data.mask[1, spec.features.index("gps_speed")]
+        and data.mask.sum() == 5 * len(spec.features) - 1
+    )
     with pytest.raises(InputError, match="not in the table"):
         cohort_data(tab.drop(columns="gps_speed"), spec)
 
@@ -114,3 +130,26 @@ def test_prior_predictive_has_the_model_shapes():
     blend = np.asarray(draws["recovery_blend"])
     assert np.all((blend > 0) & (blend < 1))
     assert np.all(np.isfinite(np.asarray(draws["obs"])))
+
+
+def test_centred_and_non_centred_are_the_same_prior():
+    """``centered`` changes the sampler's coordinates, not the model: both give the same prior
+    distribution of the per-athlete values (two-sample KS on 2000 draws each, p > 0.001)."""
+    from scipy import stats
+
+    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    assert spec.param("recovery_blend").centered and not spec.param("alpha").centered
+    flipped = dataclasses.replace(
+        spec,
+        parameters=tuple(dataclasses.replace(p, centered=not p.centered) for p in spec.parameters),
+    )
+    tab = pd.DataFrame({"athlete_id": ["a", "b"], "stroke_rate_spm": [30.0, 31.0]})
+    for f in spec.features:
+        tab[f] = 0.0
+    data = cohort_data(tab, spec)
+    a = prior_predictive(jax.random.key(1), data, spec, draws=2000)
+    b = prior_predictive(jax.random.key(2), data, flipped, draws=2000)
+    assert "recovery_blend_u" in a and "recovery_blend_z" in b
+    for name in ("alpha", "recovery_blend", "thrust_scale"):
+        x, y = np.asarray(a[name])[:, 0], np.asarray(b[name])[:, 0]
+        assert stats.ks_2samp(x, y).pvalue > 1e-3, name

@@ -41,8 +41,10 @@ class Normal:
 class ParamSpec:
     """How one parameter is treated.
 
-    ``athlete``: per-athlete values, transformed value = loc + scale · z with hyperpriors
-    ``loc ~ Normal``, ``scale ~ HalfNormal(scale_prior)`` and z ~ N(0, 1) (non-centred);
+    ``athlete``: per-athlete values with hyperpriors ``loc ~ Normal``,
+    ``scale ~ HalfNormal(scale_prior)``; non-centred (transformed value = loc + scale · z,
+    z ~ N(0, 1): best where each athlete's data are weak) unless ``centered`` (transformed
+    value u ~ Normal(loc, scale): best where each athlete's data pin the parameter down);
     ``pooled``: one value for all athletes with a Normal prior on the transformed scale;
     ``fixed``: ``value`` on the natural scale.
     """
@@ -53,6 +55,7 @@ class ParamSpec:
     loc: Normal | None = None
     scale_prior: float | None = None
     value: float | None = None
+    centered: bool = False
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class ModelSpec:
                         ("loc", None if p.loc is None else [p.loc.loc, p.loc.scale]),
                         ("scale_prior", p.scale_prior),
                         ("value", p.value),
+                        ("centered", p.centered if p.level == "athlete" else None),
                     )
                     if v is not None
                 }
@@ -216,7 +220,7 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
                 ParamSpec(pname, level, transform, value=_number(pd, "value", prefix, source))
             )
             continue
-        _unknown(pd, {"level", "loc", "scale"}, prefix, source)
+        _unknown(pd, {"level", "loc", "scale", "centered"}, prefix, source)
         loc = pd.get("loc")
         if not (isinstance(loc, list) and len(loc) == 2):
             raise _err(
@@ -229,9 +233,16 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         scale = None
         if level == "athlete":
             scale = _number(pd, "scale", prefix, source, positive=True)
-        elif "scale" in pd:
-            raise _err(source, f"{prefix}scale", "only athlete-level parameters have a scale")
-        params.append(ParamSpec(pname, level, transform, loc=loc_n, scale_prior=scale))
+        else:
+            for key in ("scale", "centered"):
+                if key in pd:
+                    raise _err(source, prefix + key, f"only athlete-level parameters have {key}")
+        centered = pd.get("centered", False)
+        if not isinstance(centered, bool):
+            raise _err(source, f"{prefix}centered", "must be true or false")
+        params.append(
+            ParamSpec(pname, level, transform, loc=loc_n, scale_prior=scale, centered=centered)
+        )
     if not any(p.level != "fixed" for p in params):
         raise _err(
             source, "parameters", "nothing to infer", "give at least one athlete/pooled parameter"

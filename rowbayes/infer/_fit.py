@@ -59,7 +59,9 @@ def fit_nuts(
     max_tree_depth: int = 8,
     progress: bool = True,
 ) -> FitResult:
-    """NUTS in float64, chains in parallel over the available devices (CPU cores).
+    """NUTS in float64, chains in parallel over the available devices (CPU cores), or
+    vectorized (one batched simulator call for all chains) when there are fewer devices than
+    chains.
 
     Starts from the prior median (robust: no extreme initial draws of the non-centred z).
     """
@@ -69,7 +71,7 @@ def fit_nuts(
         max_tree_depth=max_tree_depth,
         init_strategy=init_to_median(num_samples=15),
     )
-    method = "parallel" if jax.local_device_count() >= chains else "sequential"
+    method = "parallel" if jax.local_device_count() >= chains else "vectorized"
     mcmc = MCMC(
         kernel,
         num_warmup=warmup,

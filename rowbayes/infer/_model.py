@@ -158,8 +158,11 @@ def param_values(spec: ModelSpec, n_athletes: int) -> dict:
             loc = numpyro.sample(f"{ps.name}_loc", dist.Normal(ps.loc.loc, ps.loc.scale))
             scale = numpyro.sample(f"{ps.name}_scale", dist.HalfNormal(ps.scale_prior))
             with numpyro.plate("athlete", n_athletes):
-                z = numpyro.sample(f"{ps.name}_z", dist.Normal(0.0, 1.0))  # non-centred
-            out[ps.name] = numpyro.deterministic(ps.name, _inverse(ps.transform, loc + scale * z))
+                if ps.centered:
+                    u = numpyro.sample(f"{ps.name}_u", dist.Normal(loc, scale))
+                else:
+                    u = loc + scale * numpyro.sample(f"{ps.name}_z", dist.Normal(0.0, 1.0))
+            out[ps.name] = numpyro.deterministic(ps.name, _inverse(ps.transform, u))
     return out
 
 

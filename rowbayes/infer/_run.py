@@ -45,7 +45,7 @@ def _dims(spec: ModelSpec) -> dict:
     for p in spec.parameters:
         if p.level == "athlete":
             dims[p.name] = ["athlete"]
-            dims[f"{p.name}_z"] = ["athlete"]
+            dims[f"{p.name}_{'u' if p.centered else 'z'}"] = ["athlete"]
     return dims
 
 
@@ -92,7 +92,9 @@ def fit_table(
         res = fit_svi(fit_data, spec, draws=draws, seed=seed, progress=progress)
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
-    keep = set(parameter_names(spec)) | {k for k in res.samples if k.endswith("_z") or k == "noise"}
+    keep = set(parameter_names(spec)) | {
+        k for k in res.samples if k.endswith(("_z", "_u")) or k == "noise"
+    }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(
         samples,

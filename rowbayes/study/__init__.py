@@ -1,0 +1,7 @@
+"""Studies on the model rather than on data: simulation-based calibration, identifiability."""
+
+from ._sbc import SBCResult as SBCResult
+from ._sbc import binomial_range as binomial_range
+from ._sbc import interval_coverage as interval_coverage
+from ._sbc import rank_uniformity as rank_uniformity
+from ._sbc import sbc as sbc
