@@ -726,10 +726,15 @@ def _clean(
             f"only {n} distinct time stamp(s)", path=path, fix="pass a longer recording"
         )
     # 3. sample rate (before NaN handling, which needs a sensible time base).
-    dt_med = float(np.median(dt))
-    msg = _rate_problem(dt_med, time_unit, min_rate)
-    if msg:
-        raise InputError(msg, path=path)
+    # The median step lies between the shortest and the longest: when both give a usable rate
+    # (and no step is 1.5x the shortest, see 5.), the median itself is not needed.
+    dt_lo, dt_hi = float(dt.min()), float(dt.max())
+    dt_med, dt_rate = None, dt
+    if not (min_rate * dt_hi <= 1.0 <= _MAX_RATE * dt_lo):
+        dt_med = float(np.median(dt))
+        msg = _rate_problem(dt_med, time_unit, min_rate)
+        if msg:
+            raise InputError(msg, path=path)
     # 4. NaN runs: interpolate the short ones per channel, drop the long ones (and split there).
     interp = np.zeros(n, dtype=bool)
     if np.isnan(X).any():
@@ -757,7 +762,10 @@ def _clean(
     long_step = dt > max_gap
     cuts = np.flatnonzero(long_step) + 1 if long_step.any() else np.zeros(0, dtype=np.int64)
     cleaning["segments_split"] = int(cuts.size)
-    cleaning["short_time_gaps"] = int(np.count_nonzero((dt > 1.5 * dt_med) & ~long_step))
+    if dt_med is None and float(dt.max()) > 1.5 * dt_lo:
+        dt_med = float(np.median(dt_rate))
+    if dt_med is not None:
+        cleaning["short_time_gaps"] = int(np.count_nonzero((dt > 1.5 * dt_med) & ~long_step))
     seg = np.concatenate(([0], cuts)).astype(np.int64)
     bounds = np.concatenate((seg, [t.size]))
     seg_dur = t[bounds[1:] - 1] - t[bounds[:-1]]
