@@ -33,11 +33,15 @@ G0 = 9.80665
 _MISSING = frozenset({"", "nan", "na", "n/a", "null", "none"})
 
 
-def read_bytes(path: str | Path) -> bytes:
-    """Whole file as bytes; a missing/unreadable path is an InputError."""
+def read_bytes(path: str | Path, limit: int | None = None) -> bytes:
+    """The file's bytes (its first ``limit`` bytes if given); a missing/unreadable path is an
+    InputError."""
     p = Path(path)
     try:
-        return p.read_bytes()
+        if limit is None:
+            return p.read_bytes()
+        with p.open("rb") as f:
+            return f.read(limit)
     except FileNotFoundError:
         raise InputError("file not found", path=p, fix="check the path") from None
     except IsADirectoryError:

@@ -31,7 +31,7 @@ def sniff_format(path: str | Path) -> str:
     ``"speedcoach"``; anything else -> ``"imu-csv"`` (whose reader then says what is wrong).
     """
     p = Path(path)
-    raw = read_bytes(p)
+    raw = read_bytes(p, limit=_SNIFF_BYTES)
     ext = p.suffix.lower()
     if ext == ".fit" or raw[8:12] == b".FIT":
         return "fit"

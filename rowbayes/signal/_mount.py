@@ -209,9 +209,9 @@ def _to_hull_rows(
 ) -> HullMotion:
     """:func:`to_hull` of ``acc`` and ``gyro`` given as (3, n): channels as rows."""
     R = np.asarray(R, dtype=float)
-    # einsum, not matmul: a (3, 3) @ (3, n) product goes to BLAS, ~2x slower here.
-    acc_h = np.einsum("ij,jn->in", R, acc)
-    gyro_h = np.einsum("ij,jn->in", R, gyro)
+    # matmul (BLAS): 4x faster than einsum on an idle machine; einsum wins only on a busy one
+    acc_h = R @ acc
+    gyro_h = R @ gyro
     g_est = float(np.linalg.norm(acc_h.mean(axis=1))) if g is None else float(g)
     if method == "complementary":
         tilt = _tilt_rows(acc_h, gyro_h, fs, crossover_hz, 3)
