@@ -20,3 +20,13 @@ DATA_DIR = Path(__file__).parent / "data"
 def data_dir() -> Path:
     """Small real and synthetic data files shipped with the tests."""
     return DATA_DIR
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_code():
+    """Drop JAX's compiled executables after each test module. One process compiles thousands
+    of XLA kernels over the suite, and each keeps memory mappings of its JIT code; without
+    this the suite ran into the kernel's map limit (vm.max_map_count = 65530: LLVM "Cannot
+    allocate memory", then "Failed to materialize symbols") on a 2-core CI machine."""
+    yield
+    jax.clear_caches()
