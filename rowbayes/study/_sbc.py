@@ -2,8 +2,7 @@
 
 If the inference is calibrated, the rank of each true parameter among (thinned) posterior
 draws is uniform on 0..L over replicates (Talts et al. 2018), and every central interval
-covers the truth at its nominal rate. The model is compiled once: the observations are a
-traced argument, so a replicate costs its sampling only.
+covers the truth at its nominal rate.
 """
 
 from __future__ import annotations
@@ -58,9 +57,10 @@ def sbc(
 
     All replicates and chains run as one vectorized NUTS (``jax.vmap`` over NumPyro's
     functional ``hmc`` kernel, the observations a traced argument): one compilation, and one
-    batched simulator call per leapfrog step for every lane, which costs little more than a
-    single fit's call on a CPU. Per-athlete parameters (natural scale) are ranked among
-    ``n_ranks`` draws taken evenly from the ``chains × draws`` posterior draws.
+    batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a call
+    per lane (measured for a 3-athlete design: 8 lanes cost 1.3×, 64 lanes 5.4× one lane).
+    Per-athlete parameters (natural scale) are ranked among ``n_ranks`` draws taken evenly
+    from the ``chains × draws`` posterior draws.
 
     Lanes step in lockstep, so each transition costs the longest tree among them:
     ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition, only a
