@@ -266,7 +266,6 @@ def measure_cohort_fit(cfg: Config) -> str:
     (4 chains) vs the seed's least-squares SysID of one athlete (max_nfev=6). Also reports how
     often the 90% intervals cover the cohort's true parameters (features from the pipeline,
     so this measures the model's fit to real-pipeline data, not only the sampler)."""
-    import numpy as np
     import pandas as pd
     import seed_listing as seed
 

@@ -19,8 +19,7 @@ from numpyro.infer.hmc import hmc
 from numpyro.infer.util import initialize_model
 from scipy import stats
 
-from ..infer._config import ModelSpec
-from ..infer._model import CohortData, rowing_model
+from ..infer import CohortData, ModelSpec, rowing_model
 
 __all__ = ["SBCResult", "sbc", "rank_uniformity", "interval_coverage", "binomial_range"]
 
