@@ -24,8 +24,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import jax
-import numpy as np
+# As `rowbayes fit` does (rowbayes.cli._configure_jax): 4 host devices, so the cohort fit's 4
+# NUTS chains run in parallel on the cores instead of vectorized in one thread. Set before JAX
+# creates its CPU backend; the single-stroke measures use one device either way.
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+).strip()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
@@ -275,9 +282,10 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    draws = 100 if cfg.min_time < 1.0 else 500
+    # 4 x 700 draws: at 4 x 500 the gate (R-hat <= 1.01) failed in 2 of 3 runs (R-hat 1.016)
+    draws, warmup = (100, 100) if cfg.min_time < 1.0 else (700, 700)
     t0 = time.perf_counter()
-    fit = fit_table(table, spec, chains=4, draws=draws, warmup=draws, seed=0, progress=False)
+    fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=0, progress=False)
     ours = time.perf_counter() - t0
     g = fit.gate
     ess_s = g.min_ess_bulk / ours
@@ -297,7 +305,8 @@ def measure_cohort_fit(cfg: Config) -> str:
     theirs = time.perf_counter() - t0
     return (
         f"seed cohort, 36 athletes x ~19 strokes: rowbayes NUTS 4 chains x {draws} draws "
-        f"(+{draws} warmup) {ours:.1f} s incl. compile, gate {'passed' if g.passed else 'FAILED'}"
+        f"(+{warmup} warmup, chains parallel on {jax.local_device_count()} host devices) "
+        f"{ours:.1f} s incl. compile, gate {'passed' if g.passed else 'FAILED'}"
         f" (max R-hat {g.max_rhat:.3f}, min bulk ESS {g.min_ess_bulk:.0f}, "
         f"{g.n_divergent} divergences), {ess_s:.2f} min-ESS/s, 90% intervals cover the truth: "
         f"{', '.join(cover)}; seed least_squares SysID of ONE athlete (max_nfev=6, point "
@@ -351,7 +360,7 @@ def machine_info() -> list[str]:
         f"{os.cpu_count()} CPUs, {platform.processor() or 'processor n/a'}",
         f"python {platform.python_version()}, jax {jax.__version__} "
         f"({dev.platform}: {dev.device_kind}), numpy {np.__version__}, scipy {scipy.__version__}",
-        f"jax_enable_x64: {jax.config.jax_enable_x64}",
+        f"jax_enable_x64: {jax.config.jax_enable_x64}, host devices: {jax.local_device_count()}",
     ]
 
 

@@ -217,9 +217,12 @@ def features_table(strokes) -> dict[str, np.ndarray]:
 def simulated_curves(stroke, p):
     """A steady-state stroke as an ideal hull-IMU pipeline measures it: [phase, 3] curves.
 
-    Surge acceleration is the sensor's kinematic acceleration along the hull's forward axis,
-    a cos θ − z θ̈ − x θ̇² (the accelerometer's specific force with gravity removed in hull
-    axes), so the lever arm of an IMU mounted off the pitch axis is seen as it is on water.
+    Surge acceleration is what :func:`rowbayes.signal.to_hull` makes of the sensor's hull-x
+    specific force f_x = a cos θ − z θ̈ − x θ̇² + g sin θ: gravity removed and the result
+    divided by cos θ, (f_x − g sin θ) / cos θ = a − (z θ̈ + x θ̇²) / cos θ, the horizontal surge
+    plus the lever-arm terms of an IMU mounted off the pitch axis, as they are seen on water
+    (the pipeline does not know the lever arm). Not the hull-axis component a cos θ: at the
+    seed preset's pitch that reads the catch 2 % shallower than the pipeline does.
     Where the acceleration jumps (catch, finish) the curve takes the mean of its two one-sided
     limits, as a band-limited sensor sampling the jump does. The last node (the next catch) is
     dropped: the StrokeSet grid is half-open.
@@ -227,7 +230,7 @@ def simulated_curves(stroke, p):
     th, om, om_dot = stroke.theta[:-1], stroke.omega[:-1], stroke.omega_dot[:-1]
     # At a jump (catch, finish) a band-limited sensor passes through the mean of both sides.
     a = 0.5 * (stroke.a[:-1] + stroke.a_left[:-1])
-    acc = a * jnp.cos(th) - p.imu_z * om_dot - p.imu_x * om**2
+    acc = a - (p.imu_z * om_dot + p.imu_x * om**2) / jnp.cos(th)
     return jnp.stack([acc, th, om], axis=-1)
 
 

@@ -107,6 +107,24 @@ def test_simulated_features_converge_with_the_phase_grid(name):
         assert float(coarse[k]) == pytest.approx(float(fine[k]), rel=0.01, abs=2e-5), k
 
 
+def test_simulated_surge_is_what_the_pipeline_makes_of_the_sensor():
+    """Physics and features written once: the model's surge curve is the pipeline's gravity
+    removal, (f_x − g sin θ) / cos θ, applied to the synthetic sensor's specific force (the
+    pipeline is given no lever arm here), not the hull-axis component a cos θ."""
+    from rowbayes.sim import synthetic_imu
+    from rowbayes.sim._imu import G
+
+    p = preset("seed", recovery_shape="blend", recovery_blend=0.4, alpha=2.5)
+    st = steady_state(p, n_drive=ND, n_recovery=NR)
+    imu = synthetic_imu(st, p)
+    th = np.asarray(st.theta)
+    expected = ((np.asarray(imu["ax"]) - G * np.sin(th)) / np.cos(th))[:-1]
+    got = np.asarray(simulated_curves(st, p))[:, 0]
+    smooth = (np.asarray(st.a) == np.asarray(st.a_left))[:-1]  # away from the catch and finish
+    assert smooth.sum() > 0.8 * (ND + NR)
+    np.testing.assert_allclose(got[smooth], expected[smooth], rtol=0, atol=1e-9)
+
+
 def test_features_are_differentiable_in_the_technique_parameters():
     base = preset("8+")
 

@@ -305,6 +305,24 @@ def test_hull_pitch_rate_and_surge_match_the_simulator(session, noisy):
     assert abs(np.mean(surge_err)) < 0.1
 
 
+def test_gravity_estimate_is_unbiased_on_a_pitching_hull():
+    """The seed preset pitches 8° RMS: the magnitude of the mean hull-frame specific force is
+    ≈ 0.3 m/s² below g there, and taking it for g left (g − g_est) tan θ in the surge (+0.45
+    stroke-noise sd of check area on the seed cohort). The error's slope against tan θ is
+    that residue: it must be far below 0.3 m/s²."""
+    p = preset("seed", recovery_shape="blend", recovery_blend=0.4, alpha=2.5)
+    tr = simulate(p, 60.0, 1.0 / FS)
+    t, acc, gyro = _arrays(synthetic_imu(tr, p))
+    hs = hull_signals(t, acc, gyro, FS, R=np.eye(3))
+    th = np.interp(hs.t, np.asarray(tr.t), np.asarray(tr.theta))
+    truth = _truth(tr, hs.t)
+    om_dot = np.interp(hs.t, np.asarray(tr.t), np.asarray(tr.omega_dot))
+    surge = truth["a"] - (p.imu_z * om_dot + p.imu_x * truth["omega"] ** 2) / np.cos(th)
+    m = (hs.t > 15.0) & (hs.t < 45.0)
+    slope = np.polyfit(np.tan(th[m]), (hs.surge_acc - surge)[m], 1)[0]
+    assert abs(slope) < 0.05
+
+
 def test_hull_signals_report_and_masks(session):
     p, tr, imu = session
     corr = dataclasses.replace(

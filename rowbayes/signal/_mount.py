@@ -172,8 +172,10 @@ def to_hull(
     gyro_bias : array (3,), optional
         Sensor-frame gyro bias to subtract [rad/s].
     g : float, optional
-        Gravity [m/s²]; default the magnitude of the mean specific force, so an accelerometer
-        scale error does not leave a ``Δg sin θ`` residue.
+        Gravity [m/s²]; default the mean vertical specific force (the hull-frame force projected
+        on the estimated up direction), so an accelerometer scale error does not leave a
+        ``Δg sin θ`` residue. Not the magnitude of the mean hull-frame force: with the hull
+        pitching, that is g cos θ + a sin θ + ... on average, a few per cent low.
     fusion_gain : float
         Fusion gain for ``method="imufusion"``.
 
@@ -212,6 +214,8 @@ def _to_hull_rows(
     # matmul (BLAS): 4x faster than einsum on an idle machine; einsum wins only on a busy one
     acc_h = R @ acc
     gyro_h = R @ gyro
+    # Provisional gravity for the orientation stage (Fusion scales its accelerometer input by
+    # it); the tilt filter does not use it.
     g_est = float(np.linalg.norm(acc_h.mean(axis=1))) if g is None else float(g)
     if method == "complementary":
         tilt = _tilt_rows(acc_h, gyro_h, fs, crossover_hz, 3)
@@ -225,6 +229,15 @@ def _to_hull_rows(
         roll_rate, pitch_rate = gyro_h[0] - bias[0], -(gyro_h[1] - bias[1])
     else:
         raise ValueError(f"method={method!r} must be 'complementary' or 'imufusion'")
+    if g is None:
+        # Gravity is the mean *vertical* specific force: a hull's vertical acceleration averages
+        # out over a session, its pitching does not. The magnitude of the mean hull-frame force
+        # is not g: a pitching hull sees g cos θ + a sin θ + ... there, ≈ 3 % low for the seed
+        # preset's 8° RMS pitch, which would leave (g − g_est) tan θ in the surge. Up in the
+        # hull frame is (sin θ, cos θ sin φ, cos θ cos φ) (bow-up θ, port-up φ).
+        cos_p = np.cos(pitch)
+        up = np.stack([np.sin(pitch), cos_p * np.sin(roll), cos_p * np.cos(roll)])
+        g_est = float(np.einsum("kn,kn->", acc_h, up) / max(acc_h.shape[1], 1))
     x_arm, z_arm = lever_arm
     f_x = acc_h[0]
     if x_arm or z_arm:
