@@ -90,7 +90,8 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     - ``recovery_pitch_rms``, ``recovery_pitch_p2p``: RMS about the stroke-mean pitch and
       peak-to-peak of θ over the recovery (targets α θ²). The stroke mean is removed because an
       IMU's absolute pitch carries its mounting and trim offset.
-    - ``check_area``: −∫_recovery min(a, 0) dt, the negative surge impulse of the recovery.
+    - ``check_area``: −∫_recovery min(a, 0) dt, the negative surge impulse of the recovery,
+      with the window's end values (at the finish and catch jumps) extrapolated from inside.
 
     All integrals use the trapezoid rule (second order on the non-uniform grid): recovery
     windows run from the finish to the next catch (the stroke's first point, periodically);
@@ -118,15 +119,36 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     def tmean(x, weights, total):
         return jnp.sum(weights * x) / total
 
-    def rec_integral(x):  # trapezoid over the recovery, finish to the next catch (x[0])
-        return jnp.sum(w_rec * 0.5 * (x + jnp.roll(x, -1)))
+    h_rec = (1.0 - drive_fraction) * period / (n_phase - n_drive)  # recovery step [s]
+
+    def rec_integral(x):
+        """∫ x dt over the recovery, finish to the next catch (x[0]), for an x smooth inside
+        it: the trapezoid rule with its Euler–Maclaurin end correction −h²/12 (x'(b) − x'(a)),
+        x' by one-sided second-order differences — fourth order where the plain trapezoid
+        is second (0.2 stroke-noise sd of pitch-rate RMS at 16 points per phase)."""
+        trapezoid = jnp.sum(w_rec * 0.5 * (x + jnp.roll(x, -1)))
+        i = n_drive
+        slope_start = -3.0 * x[i] + 4.0 * x[i + 1] - x[i + 2]  # x'(a) · 2h
+        slope_end = 3.0 * x[0] - 4.0 * x[-1] + x[-2]  # x'(b) · 2h
+        return trapezoid - h_rec / 24.0 * (slope_end - slope_start)
 
     pitch_c = pitch - tmean(pitch, wn, period)
     rec_rate_rms = jnp.sqrt(rec_integral(rate**2) / t_rec)
     rec_pitch_rms = jnp.sqrt(rec_integral(pitch_c**2) / t_rec)
     pitch_rec = jnp.where(rec | (jnp.arange(n_phase) == 0), pitch, jnp.nan)
     rec_p2p = jnp.nanmax(pitch_rec) - jnp.nanmin(pitch_rec)
-    check = -rec_integral(jnp.minimum(acc, 0.0))
+    # The check area's window ends at the finish and the next catch, where the model's surge
+    # acceleration jumps (a measured one changes within a few samples) and the curve holds the
+    # mean of both sides: taken as the window's end values, that makes the trapezoid first
+    # order (0.5 stroke-noise sd between 16 and 32 points per phase on the seed cohort). The
+    # end values are extrapolated from the two nearest recovery points instead: second order
+    # for any piecewise-smooth acceleration, on the model's grid as on the pipeline's.
+    neg = jnp.minimum(acc, 0.0)
+    at_finish = jnp.minimum(2.0 * acc[n_drive + 1] - acc[n_drive + 2], 0.0)
+    at_catch = jnp.minimum(2.0 * acc[-1] - acc[-2], 0.0)
+    left = neg.at[n_drive].set(at_finish)  # each step's start value
+    right = jnp.roll(neg, -1).at[-1].set(at_catch)  # and its end value
+    check = -jnp.sum(w_rec * 0.5 * (left + right))
     acc_rms = jnp.sqrt(tmean(acc**2, wn, period))
 
     # Spectra on the stroke harmonics f_k = k / T (a DFT on the non-uniform phase grid), up to

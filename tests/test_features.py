@@ -83,9 +83,14 @@ def _sim_features(p):
 def test_simulated_features_match_the_simulators_own_series(name):
     p = preset(name)
     st, f = _sim_features(p)
+    from scipy.integrate import simpson
+
     om = np.asarray(st.omega[ND:])  # recovery nodes and the next catch: uniform steps
-    rate_rms = np.sqrt(np.mean(0.5 * (om[1:] ** 2 + om[:-1] ** 2)))
-    assert float(f["recovery_pitch_rate_rms"]) == pytest.approx(rate_rms, rel=1e-12)
+    t = np.asarray(st.t[ND:])
+    # both fourth order (Simpson; trapezoid + end correction): they agree to ≈ 3e-6, where
+    # the plain trapezoid is 3.4e-4 (seed) and 3.4e-5 (8+) away
+    rate_rms = np.sqrt(simpson(om**2, x=t) / (t[-1] - t[0]))
+    assert float(f["recovery_pitch_rate_rms"]) == pytest.approx(rate_rms, rel=2e-5)
     assert float(f["stroke_rate_spm"]) == pytest.approx(p.stroke_rate_spm)
     if name == "8+":  # small pitch: the sensor's surge speed is v − z θ̇ to O(θ²) ≈ 1e-4
         v_sensor = np.asarray(st.v) - p.imu_z * np.asarray(st.omega)
@@ -123,6 +128,28 @@ def test_simulated_surge_is_what_the_pipeline_makes_of_the_sensor():
     smooth = (np.asarray(st.a) == np.asarray(st.a_left))[:-1]  # away from the catch and finish
     assert smooth.sum() > 0.8 * (ND + NR)
     np.testing.assert_allclose(got[smooth], expected[smooth], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("name", "kw"),
+    [("seed", {}), ("seed", {"recovery_shape": "blend", "recovery_blend": 1.0}), ("8+", {})],
+)
+def test_check_area_is_second_order_across_the_catch_and_finish_jumps(name, kw):
+    """The check area's window ends where the surge acceleration jumps. Taking the curve's
+    mean-of-both-sides value there made it first order (relative error × n² grew from 3 at 16
+    to 17 at 128 points per phase on the seed preset); with the end values extrapolated from
+    inside the window it is second order: relative error × n² stays below 1.5 (measured ≤ 0.94;
+    kinks of min(a, 0) make the sequence irregular, not faster than n⁻²)."""
+    p = preset(name, **kw)
+
+    def check_area(n):
+        st = steady_state(p, n_drive=n, n_recovery=n)
+        f = stroke_features(simulated_curves(st, p), st.period, st.drive_fraction, n_drive=n)
+        return float(f["check_area"])
+
+    ref = check_area(512)
+    for n in (16, 32, 64, 128):
+        assert abs(check_area(n) - ref) / ref * n**2 < 1.5, n
 
 
 def test_features_are_differentiable_in_the_technique_parameters():
