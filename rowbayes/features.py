@@ -93,9 +93,12 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     - ``check_area``: −∫_recovery min(a, 0) dt, the negative surge impulse of the recovery,
       with the window's end values (at the finish and catch jumps) extrapolated from inside.
 
-    All integrals use the trapezoid rule (second order on the non-uniform grid): recovery
-    windows run from the finish to the next catch (the stroke's first point, periodically);
-    stroke-wide means and the harmonic transform are periodic.
+    Integrals use the trapezoid rule on the non-uniform grid (second order; the recovery RMS
+    integrals with the Euler–Maclaurin end correction, fourth order; the check area with end
+    values extrapolated from inside its window, second order across the catch and finish
+    jumps; both need at least 3 recovery points): recovery windows run from the finish to the
+    next catch (the stroke's first point, periodically); stroke-wide means and the harmonic
+    transform are periodic.
     - ``acc_rms``: time RMS of surge acceleration over the stroke.
     - ``jerk_rms``: RMS of the time derivative of surge acceleration band-limited to 5 Hz
       (stroke harmonics, Parseval). The model's acceleration jumps at catch and finish, so an

@@ -41,8 +41,8 @@ def calibration():
     for f in spec.features:
         table[f] = 1.0  # placeholders: only the design (athletes, strokes, rates) is used
     data = cohort_data(table, spec)
-    # target_accept 0.95: at 0.9 one transition of the 40 × 150 diverged once the check area
-    # became second order (the default 0.9 had none with the first-order one)
+    # target_accept 0.95: at 0.9 one transition of the 40 × 150 diverged after the features'
+    # quadrature and surge fixes (none before them)
     result = sbc(
         data,
         spec,
