@@ -27,9 +27,9 @@ from pathlib import Path
 # As `rowbayes fit` does (rowbayes.cli._configure_jax): 4 host devices, so the cohort fit's 4
 # NUTS chains run in parallel on the cores instead of vectorized in one thread. Set before JAX
 # creates its CPU backend; the single-stroke measures use one device either way.
-os.environ["XLA_FLAGS"] = (
-    os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
-).strip()
+_flags = os.environ.get("XLA_FLAGS", "")
+if "xla_force_host_platform_device_count" not in _flags:
+    os.environ["XLA_FLAGS"] = f"{_flags} --xla_force_host_platform_device_count=4".strip()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

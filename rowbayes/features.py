@@ -122,7 +122,7 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     def tmean(x, weights, total):
         return jnp.sum(weights * x) / total
 
-    h_rec = (1.0 - drive_fraction) * period / (n_phase - n_drive)  # recovery step [s]
+    h_rec = w[-1]  # the recovery's (uniform) step [s]
 
     def rec_integral(x):
         """∫ x dt over the recovery, finish to the next catch (x[0]), for an x smooth inside

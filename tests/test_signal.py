@@ -59,7 +59,8 @@ def _arrays(imu):
 
 def _truth(tr, t):
     tt = np.asarray(tr.t)
-    return {k: np.interp(t, tt, np.asarray(getattr(tr, k))) for k in ("theta", "omega", "a")}
+    keys = ("theta", "omega", "omega_dot", "a")
+    return {k: np.interp(t, tt, np.asarray(getattr(tr, k))) for k in keys}
 
 
 # --- resampling and masks ---------------------------------------------------------------------
@@ -314,10 +315,9 @@ def test_gravity_estimate_is_unbiased_on_a_pitching_hull():
     tr = simulate(p, 60.0, 1.0 / FS)
     t, acc, gyro = _arrays(synthetic_imu(tr, p))
     hs = hull_signals(t, acc, gyro, FS, R=np.eye(3))
-    th = np.interp(hs.t, np.asarray(tr.t), np.asarray(tr.theta))
     truth = _truth(tr, hs.t)
-    om_dot = np.interp(hs.t, np.asarray(tr.t), np.asarray(tr.omega_dot))
-    surge = truth["a"] - (p.imu_z * om_dot + p.imu_x * truth["omega"] ** 2) / np.cos(th)
+    th = truth["theta"]
+    surge = truth["a"] - (p.imu_z * truth["omega_dot"] + p.imu_x * truth["omega"] ** 2) / np.cos(th)
     m = (hs.t > 15.0) & (hs.t < 45.0)
     slope = np.polyfit(np.tan(th[m]), (hs.surge_acc - surge)[m], 1)[0]
     assert abs(slope) < 0.05

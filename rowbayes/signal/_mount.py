@@ -214,9 +214,6 @@ def _to_hull_rows(
     # matmul (BLAS): 4x faster than einsum on an idle machine; einsum wins only on a busy one
     acc_h = R @ acc
     gyro_h = R @ gyro
-    # Provisional gravity for the orientation stage (Fusion scales its accelerometer input by
-    # it); the tilt filter does not use it.
-    g_est = float(np.linalg.norm(acc_h.mean(axis=1))) if g is None else float(g)
     if method == "complementary":
         tilt = _tilt_rows(acc_h, gyro_h, fs, crossover_hz, 3)
         pitch, pitch_rate, roll, roll_rate = tilt.pitch, tilt.pitch_rate, tilt.roll, tilt.roll_rate
@@ -224,7 +221,10 @@ def _to_hull_rows(
         # Fusion has no bias state; the mean roll/pitch rate is the bias (the angles are bounded).
         bias = np.array([*gyro_h[:2].mean(axis=1), 0.0])
         t = np.arange(acc_h.shape[1]) / fs
-        ori = orientation(t, acc_h.T, gyro_h.T, fs, gain=fusion_gain, gyro_bias=bias, g=g_est)
+        # Fusion scales its accelerometer input by gravity before any orientation exists: a
+        # provisional estimate (the vertical one below needs the orientation).
+        g_fusion = float(np.linalg.norm(acc_h.mean(axis=1))) if g is None else float(g)
+        ori = orientation(t, acc_h.T, gyro_h.T, fs, gain=fusion_gain, gyro_bias=bias, g=g_fusion)
         roll, pitch = ori.euler[:, 0], ori.euler[:, 1]
         roll_rate, pitch_rate = gyro_h[0] - bias[0], -(gyro_h[1] - bias[1])
     else:
@@ -238,6 +238,8 @@ def _to_hull_rows(
         cos_p = np.cos(pitch)
         up = np.stack([np.sin(pitch), cos_p * np.sin(roll), cos_p * np.cos(roll)])
         g_est = float(np.einsum("kn,kn->", acc_h, up) / max(acc_h.shape[1], 1))
+    else:
+        g_est = float(g)
     x_arm, z_arm = lever_arm
     f_x = acc_h[0]
     if x_arm or z_arm:
