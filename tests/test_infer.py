@@ -109,6 +109,33 @@ def test_posterior_narrows_where_the_fisher_information_says(recovery):
     assert ratio["alpha"] < 0.5  # hull IMU features barely see the pitch-drag coefficient
 
 
+def test_predictive_and_loglik_come_from_the_recorded_draws():
+    """Posterior predictive and log-likelihood from the recorded ``mu_pair`` and ``noise``
+    draws: the log-likelihood equals NumPyro's on the model, and the predictive draws are
+    Student-t(ν) around μ with scale σ (Kolmogorov–Smirnov, fixed seed)."""
+    import numpyro
+    from scipy import stats
+
+    from rowbayes.infer._fit import _predictive_and_loglik
+    from rowbayes.infer._model import observation_model, rowing_model
+
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=3, n_strokes=6, seed=2)
+    data = cohort_data(tab, spec)
+    data = dataclasses.replace(data, mask=data.mask & (np.arange(data.n_strokes) % 5 != 0)[:, None])
+    draws = prior_predictive(jax.random.key(4), data, spec, draws=40)
+    flat = {k: v for k, v in draws.items() if k != "obs"}
+    ppc, ll = _predictive_and_loglik(jax.random.key(5), data, spec, flat, chains=2)
+    assert ppc.shape == ll.shape == (2, 20, data.n_strokes, len(spec.features))
+    ref = numpyro.infer.log_likelihood(rowing_model, flat, data, spec, obs=data.obs_filled())["obs"]
+    ref = np.where(data.mask[None], np.asarray(ref), np.nan).reshape(ll.shape)
+    np.testing.assert_allclose(ll, ref, rtol=1e-12)
+    assert np.isnan(ll[..., ~data.mask]).all()
+    lik = observation_model(data, spec, flat["mu_pair"], flat["noise"])
+    z = (ppc.reshape(lik.batch_shape) - np.asarray(lik.loc)) / np.asarray(lik.scale)
+    assert stats.kstest(z.ravel(), stats.t(spec.nu).cdf).pvalue > 1e-3
+
+
 def test_posterior_file_round_trip(recovery, tmp_path):
     spec, _, _, fit = recovery
     path = save_datatree(fit.tree, tmp_path / "post.nc")

@@ -7,11 +7,12 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 import numpyro
+import numpyro.distributions as dist
 from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_median
 from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
 
 from ._config import ModelSpec
-from ._model import CohortData, rowing_model
+from ._model import CohortData, observation_model, rowing_model
 
 __all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
@@ -38,13 +39,26 @@ def _group(samples: dict, chains: int) -> dict:
 
 
 def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, chains: int):
-    ppc = Predictive(rowing_model, posterior_samples=flat, return_sites=["obs"])(
-        key, data, spec, obs=None
-    )["obs"]
-    ll = numpyro.infer.log_likelihood(rowing_model, flat, data, spec, obs=data.obs_filled())["obs"]
+    """Posterior predictive draws and pointwise log-likelihood [chain, draw, stroke, feature]
+    from the recorded ``mu_pair`` and ``noise`` draws (no simulator calls); the
+    log-likelihood is NaN where the cell is masked.
+
+    The predictive draws are the likelihood's location plus scale times standard Student-t
+    (or normal) variates from NumPy: JAX's Student-t sampler (a gamma rejection loop) takes
+    seconds to compile, longer than the draws themselves.
+    """
+    lik = observation_model(data, spec, flat["mu_pair"], flat["noise"])
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
+    shape = lik.batch_shape
+    if isinstance(lik, dist.StudentT):
+        eps = rng.standard_t(np.broadcast_to(np.asarray(lik.df), shape))
+    else:
+        eps = rng.standard_normal(size=shape)
+    ppc = np.asarray(lik.loc) + np.asarray(lik.scale) * eps
+    ll = jax.jit(lambda d, x: d.log_prob(x))(lik, data.obs_filled()[None])
     ll = np.where(data.mask[None], np.asarray(ll), np.nan)
     shape = (chains, -1, data.n_strokes, len(data.features))
-    return np.asarray(ppc).reshape(shape), ll.reshape(shape)
+    return ppc.reshape(shape), ll.reshape(shape)
 
 
 def fit_nuts(
@@ -122,7 +136,7 @@ def fit_svi(
     # latent draws from the guide, then the model's deterministic sites (the natural-scale
     # parameters) for each of them
     latent = guide.sample_posterior(k_draw, res.params, sample_shape=(draws,))
-    sites = [*latent, *(p.name for p in spec.inferred)]
+    sites = [*latent, *(p.name for p in spec.inferred), "mu_pair"]
     flat = Predictive(rowing_model, posterior_samples=latent, return_sites=sites)(
         k_draw, data, spec, obs=None
     )

@@ -21,7 +21,14 @@ from ..features import simulated_curves, stroke_features
 from ..sim import replace, steady_state
 from ._config import PARAMETERS, ModelSpec
 
-__all__ = ["CohortData", "cohort_data", "rowing_model", "predict_features", "param_values"]
+__all__ = [
+    "CohortData",
+    "cohort_data",
+    "rowing_model",
+    "observation_model",
+    "predict_features",
+    "param_values",
+]
 
 
 @dataclass(frozen=True)
@@ -171,8 +178,9 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
 
     Each stroke's observed features ~ Student-t(ν, μ, σ_f) (or Normal) around the simulator's
     steady-state prediction μ at its athlete's parameters and rate bin; σ_f = s_f τ_f with
-    s_f the feature's robust spread in the data and τ_f ~ HalfNormal(noise_prior). Masked
-    cells (features a sensor set does not provide) contribute nothing.
+    s_f the feature's robust spread in the data and τ_f ~ HalfNormal(noise_prior) (see
+    :func:`observation_model`). Masked cells (features a sensor set does not provide)
+    contribute nothing.
     """
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
@@ -180,15 +188,33 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         pair_values, jnp.asarray(data.pair_rate)
     )
     numpyro.deterministic("mu_pair", mu_pair)
-    n_feat = len(data.features)
-    with numpyro.plate("feature", n_feat):
+    with numpyro.plate("feature", len(data.features)):
         tau = numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
-    sigma = tau * jnp.asarray(data.feature_scale)
-    mu = mu_pair[jnp.asarray(data.stroke_pair)]
+    lik = observation_model(data, spec, mu_pair, tau)
+    with (
+        numpyro.plate("stroke", data.n_strokes, dim=-2),
+        numpyro.plate("feat", len(data.features), dim=-1),
+        numpyro.handlers.mask(mask=jnp.asarray(data.mask)),
+    ):
+        numpyro.sample("obs", lik, obs=obs)
+
+
+def observation_model(data: CohortData, spec: ModelSpec, mu_pair, tau):
+    """The likelihood of every (stroke, feature) cell: Student-t(ν, μ, σ_f) or Normal.
+
+    μ is the stroke's (athlete, rate bin) prediction ``mu_pair`` [..., pair, feature] and
+    σ_f = τ_f s_f, with ``tau`` [..., feature] the noise factors and s_f the feature's robust
+    spread in the data. Leading axes (posterior draws) broadcast, so the fit's posterior
+    predictive and log-likelihood come from the recorded ``mu_pair`` and ``noise`` draws
+    without running the simulator again.
+    """
+    tau = jnp.asarray(tau)
+    scale = jnp.asarray(data.feature_scale).reshape((1,) * (tau.ndim - 1) + (-1,))
+    sigma = jnp.expand_dims(tau * scale, -2)
+    # each stroke's row of mu_pair, as a product with a constant one-hot matrix: the gradient
+    # of a gather is a scatter-add, several times slower on CPU than the matrix product
+    onehot = jnp.asarray(data.stroke_pair[:, None] == np.arange(len(data.pair_rate))[None], float)
+    mu = jnp.einsum("sp,...pf->...sf", onehot, mu_pair)
     if spec.likelihood == "student_t":
-        lik = dist.StudentT(spec.nu, mu, sigma)
-    else:
-        lik = dist.Normal(mu, sigma)
-    with numpyro.plate("stroke", data.n_strokes, dim=-2), numpyro.plate("feat", n_feat, dim=-1):
-        with numpyro.handlers.mask(mask=jnp.asarray(data.mask)):
-            numpyro.sample("obs", lik, obs=obs)
+        return dist.StudentT(spec.nu, mu, sigma)
+    return dist.Normal(mu, sigma)

@@ -176,13 +176,19 @@ def _compose_affine(first, second):
     return R2 @ R1, (R2 @ g1[..., None])[..., 0] + g2
 
 
-def _compose_linear(first, second):
-    return second @ first
-
-
 def _prefix(fn, elems, identity):
-    """Inclusive prefix composition with the identity prepended: N steps -> N + 1 nodes."""
-    scanned = jax.lax.associative_scan(fn, elems)
+    """Inclusive prefix composition with the identity prepended: N steps -> N + 1 nodes.
+
+    A sequential scan. An associative (parallel-prefix) scan gives the same products, but on
+    CPU, for strokes of tens of steps, its slicing and interleaving cost ~8x more (its
+    gradient ~3x) than the N small sequential steps.
+    """
+
+    def step(acc, x):
+        nxt = fn(acc, x)
+        return nxt, nxt
+
+    _, scanned = jax.lax.scan(step, identity, elems)
     return jax.tree.map(lambda i, x: jnp.concatenate([i[None], x]), identity, scanned)
 
 
@@ -303,56 +309,74 @@ def _surge_full(v0, h, c, d, F, slide, aug, p: Params):
     return jnp.concatenate([y0[None], ys])
 
 
+def _mm(X, Y):
+    """Product of 2×2 matrices held as component tuples (m00, m01, m10, m11) of equal-shape
+    arrays: elementwise arithmetic, which XLA fuses, instead of many tiny matrix products."""
+    return (
+        X[0] * Y[0] + X[1] * Y[2],
+        X[0] * Y[1] + X[1] * Y[3],
+        X[2] * Y[0] + X[3] * Y[2],
+        X[2] * Y[1] + X[3] * Y[3],
+    )
+
+
+def _mv(X, p, q):
+    """A component-tuple 2×2 matrix applied to the vector (p, q)."""
+    return X[0] * p + X[1] * q, X[2] * p + X[3] * q
+
+
 def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     """Periodic surge orbit from the linearised Riccati system (see module docstring).
 
     Returns node states (N + 1, 6) = (v, x, E_in, E_drag, E_internal, W_dist) and whether the
     orbit stayed in v > 0, where v|v| = v² and the linearisation holds.
     """
-    zero = jnp.zeros_like(c)
-    A = jnp.stack([jnp.stack([zero, c], -1), jnp.stack([d, zero], -1)], -2)  # (N, 4, 2, 2)
-    eye = jnp.eye(2)[None]
-    hh = h[:, None, None]
-    K1 = A[:, 0]
-    K2 = A[:, 1] @ (eye + 0.5 * hh * K1)
-    K3 = A[:, 2] @ (eye + 0.5 * hh * K2)
-    K4 = A[:, 3] @ (eye + hh * K3)
-    M = eye + hh / 6.0 * (K1 + 2.0 * K2 + 2.0 * K3 + K4)
-    P = _prefix(_compose_linear, M, eye[0])  # (N + 1, 2, 2)
+    zero, one = jnp.zeros_like(h), jnp.ones_like(h)
+
+    def A(j):  # the system matrix [[0, c], [d, 0]] at stage j of every step
+        return (zero, c[:, j], d[:, j], zero)
+
+    def eye_plus(scale, K):  # I + scale K
+        return (one + scale * K[0], scale * K[1], scale * K[2], one + scale * K[3])
+
+    # RK4 step matrix of (p, q)' = A (p, q): M = I + h/6 (K1 + 2 K2 + 2 K3 + K4)
+    K1 = A(0)
+    E1 = eye_plus(0.5 * h, K1)
+    K2 = _mm(A(1), E1)
+    E2 = eye_plus(0.5 * h, K2)
+    K3 = _mm(A(2), E2)
+    E3 = eye_plus(h, K3)
+    K4 = _mm(A(3), E3)
+    M = eye_plus(h / 6.0, tuple(a + 2.0 * b + 2.0 * c_ + e for a, b, c_, e in zip(K1, K2, K3, K4)))
+    ident = (jnp.ones(()), jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
+    P = _prefix(lambda first, second: _mm(second, first), M, ident)  # each (N + 1,)
 
     # Dominant eigenvector (v0, 1) of the monodromy Φ, written to avoid cancellation:
     # v0 = (h + r)/Φ₁₀ = Φ₀₁/(r − h) with h = (Φ₀₀ − Φ₁₁)/2, r = √(h² + Φ₀₁Φ₁₀).
-    phi = P[-1]
-    half = 0.5 * (phi[0, 0] - phi[1, 1])
-    r = jnp.sqrt(half**2 + phi[0, 1] * phi[1, 0])
+    phi = tuple(x[-1] for x in P)
+    half = 0.5 * (phi[0] - phi[3])
+    r = jnp.sqrt(half**2 + phi[1] * phi[2])
     v0 = jnp.where(
         half >= 0.0,
-        (half + r) / phi[1, 0],
-        phi[0, 1] / jnp.where(half >= 0.0, 1.0, r - half),
+        (half + r) / phi[2],
+        phi[1] / jnp.where(half >= 0.0, 1.0, r - half),
     )
 
-    pq = jnp.einsum("nij,j->ni", P, jnp.stack([v0, jnp.ones_like(v0)]))  # (N + 1, 2)
-    y = pq[:-1]
-
-    def mv(Mx, x):
-        return jnp.einsum("nij,nj->ni", Mx, x)
-
-    y2 = mv(eye + 0.5 * hh * K1, y)
-    y3 = mv(eye + 0.5 * hh * K2, y)
-    y4 = mv(eye + hh * K3, y)
-    stages = jnp.stack([y, y2, y3, y4], axis=1)  # (N, 4, 2)
-    vs = stages[..., 0] / stages[..., 1]
-    v_nodes = pq[:, 0] / pq[:, 1]
+    pn, qn = _mv(P, v0, 1.0)  # (N + 1,)
+    y = (pn[:-1], qn[:-1])
+    stages = [y, _mv(E1, *y), _mv(E2, *y), _mv(E3, *y)]
+    ps = jnp.stack([st[0] for st in stages], axis=1)  # (N, 4)
+    qs = jnp.stack([st[1] for st in stages], axis=1)
+    vs = ps / qs
+    v_nodes = pn / qn
 
     k = p.k_drag
     drag_power = k * aug * vs**2 * jnp.abs(vs)
-    integrands = jnp.stack(
-        [vs, F * vs, drag_power, -slide * vs, drag_power * (aug - 1.0) / aug], axis=-1
-    )  # (N, 4, 5)
+    integrands = (vs, F * vs, drag_power, -slide * vs, drag_power * (aug - 1.0) / aug)
     w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
-    steps = h[:, None] * jnp.einsum("s,nsj->nj", w, integrands)
+    steps = jnp.stack([h * jnp.sum(w[None] * x, axis=1) for x in integrands], axis=1)  # (N, 5)
     totals = jnp.concatenate([jnp.zeros((1, 5)), jnp.cumsum(steps, axis=0)])
-    valid = (jnp.min(stages[..., 1]) > 0) & (jnp.min(vs) > 0)
+    valid = (jnp.min(qs) > 0) & (jnp.min(vs) > 0)
     return jnp.concatenate([v_nodes[:, None], totals], axis=1), valid
 
 
