@@ -288,11 +288,12 @@ def _print_fit(fit, truth=None) -> None:
     """The summary table on stdout (with a ``truth`` column when known), the gate on stderr."""
     from .infer import format_gate
 
-    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk", "prior_dominated"]
+    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk"]
     summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
-    summary["prior_dominated"] = summary["prior_dominated"].map(
-        {True: "PRIOR-DOMINATED", False: ""}
-    )
+    prior, pop = fit.summary["prior_dominated"], fit.summary["population_dominated"]
+    summary["note"] = [
+        "PRIOR-DOMINATED" if a else "FROM-POPULATION" if b else "" for a, b in zip(prior, pop)
+    ]
     if truth is not None:
         summary.insert(
             5, "truth", [truth.get((p, a)) for p, a in zip(summary.parameter, summary.athlete)]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime as dt_
 import json
 import os
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -470,6 +471,8 @@ def test_summary_table(good_dt):
         "prior_sd",
         "shrinkage",
         "prior_dominated",
+        "population_sd",
+        "population_dominated",
     ]
     assert len(table) == 5 + 1 + 5 + 2
     alpha = table[table.parameter == "alpha"]
@@ -497,6 +500,42 @@ def test_summary_table(good_dt):
     beta = table[table.parameter == "beta"]
     assert beta.prior_sd.isna().all() and not beta.prior_dominated.any()
     np.testing.assert_allclose(table.shrinkage, table.sd / table.prior_sd)
+
+
+def test_population_dominated_athletes_are_flagged():
+    """An athlete whose posterior is as wide as the fitted population's spread for a new
+    athlete is flagged; one whose strokes pin the value down is not. The population sd is the
+    posterior predictive of the hierarchy (checked against the lognormal's closed form)."""
+    from rowbayes.infer import load_model_spec
+    from rowbayes.infer._run import population_sd
+
+    rng = np.random.default_rng(11)
+    n = 4000
+    loc, scale = np.full((1, n), 0.8), np.full((1, n), 0.5)
+    u_new = loc[..., None] + scale[..., None] * rng.standard_normal((1, n, 2))
+    alpha = np.exp(u_new)  # athlete 0: from the population; athlete 1: pinned below
+    alpha[..., 1] = rng.normal(2.0, 0.05, (1, n))
+    post = xr.Dataset(
+        {
+            "alpha": (("chain", "draw", "athlete"), alpha),
+            "alpha_loc": (("chain", "draw"), loc),
+            "alpha_scale": (("chain", "draw"), scale),
+        },
+        coords={"athlete": ["A", "B"]},
+    )
+    tree = xr.DataTree.from_dict({"posterior": post})
+    spec = load_model_spec(Path(__file__).parents[1] / "models" / "seed_hull_imu.toml")
+    pop = population_sd(tree, spec)
+    exact = np.sqrt((np.exp(0.25) - 1.0) * np.exp(2 * 0.8 + 0.25))
+    # relative standard error of a sample sd, √((κ + 2) / 4n) ≈ 0.022 with the lognormal's
+    # excess kurtosis κ ≈ 5.9 at σ = 0.5: 4 standard errors
+    assert pop["alpha"] == pytest.approx(exact, rel=0.09)
+    table = summary_table(tree, ["alpha", "alpha_loc"], population_sd=pop)
+    rows = table.set_index(["parameter", "athlete"])
+    assert rows.loc[("alpha", "A"), "population_dominated"]
+    assert not rows.loc[("alpha", "B"), "population_dominated"]
+    assert not rows.loc[("alpha_loc", ""), "population_dominated"]
+    assert np.isnan(rows.loc[("alpha_loc", ""), "population_sd"])
 
 
 def test_summary_table_interval_and_prior_group(good_dt):

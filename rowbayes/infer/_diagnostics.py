@@ -327,17 +327,22 @@ def summary_table(
     *,
     prob: float = 0.90,
     prior_sd: Mapping[str, float] | None = None,
+    population_sd: Mapping[str, float] | None = None,
 ) -> pd.DataFrame:
     """One row per (parameter, athlete) element of the posterior.
 
     Columns: ``parameter``, ``athlete`` ("" for population parameters), ``element`` (labels of
     any other dims, e.g. a feature; "" when none), ``mean``, ``sd``, the equal-tailed ``prob``
     interval (``q05`` / ``q95`` for 0.90), ``rhat``, ``ess_bulk``, ``ess_tail``, ``prior_sd``,
-    ``shrinkage`` (= sd / prior_sd) and ``prior_dominated`` (shrinkage > 0.9: the data taught
-    us little about it).
+    ``shrinkage`` (= sd / prior_sd), ``prior_dominated`` (shrinkage > 0.9: the data taught
+    us little about it), ``population_sd`` and ``population_dominated`` (sd / population_sd >
+    0.9: the athlete's interval is the fitted population's, their own strokes add little to it).
 
     ``prior_sd`` maps a parameter to its prior standard deviation; parameters it does not name
     take theirs from the tree's ``prior`` group when there is one, else NaN.
+    ``population_sd`` maps a per-athlete parameter to the posterior predictive standard
+    deviation of a new athlete's value (the hierarchy's population distribution); NaN for the
+    others.
     """
     import arviz_stats
 
@@ -348,6 +353,7 @@ def summary_table(
     lo_name, hi_name = _quantile_names(prob)
     prior = dt["prior"].to_dataset() if "prior" in dt.children else None
     prior_sd = dict(prior_sd or {})
+    population_sd = dict(population_sd or {})
     with np.errstate(divide="ignore", invalid="ignore"):
         summ = arviz_stats.summary(post[names], kind="all", fmt="xarray", round_to="none")
         eti = arviz_stats.eti(post[names], prob=prob)
@@ -379,6 +385,8 @@ def summary_table(
             sd = float(stat["sd"][idx])
             prior_s = float(p_sd[idx])
             shrink = sd / prior_s if prior_s > 0 else math.nan
+            pop_s = float(population_sd.get(name, math.nan)) if "athlete" in other else math.nan
+            pooled = sd / pop_s if pop_s > 0 else math.nan
             labs = [labels[k][i] for k, i in enumerate(idx)]
             rows.append(
                 {
@@ -397,10 +405,13 @@ def summary_table(
                     "prior_sd": prior_s,
                     "shrinkage": shrink,
                     "prior_dominated": bool(shrink > 0.9),
+                    "population_sd": pop_s,
+                    "population_dominated": bool(pooled > 0.9),
                 }
             )
     columns = ["parameter", "athlete", "element", "mean", "sd", lo_name, hi_name, "rhat"]
     columns += ["ess_bulk", "ess_tail", "prior_sd", "shrinkage", "prior_dominated"]
+    columns += ["population_sd", "population_dominated"]
     return pd.DataFrame(rows, columns=columns)
 
 

@@ -211,10 +211,7 @@ def observation_model(data: CohortData, spec: ModelSpec, mu_pair, tau):
     tau = jnp.asarray(tau)
     scale = jnp.asarray(data.feature_scale).reshape((1,) * (tau.ndim - 1) + (-1,))
     sigma = jnp.expand_dims(tau * scale, -2)
-    # each stroke's row of mu_pair, as a product with a constant one-hot matrix: the gradient
-    # of a gather is a scatter-add, several times slower on CPU than the matrix product
-    onehot = jnp.asarray(data.stroke_pair[:, None] == np.arange(len(data.pair_rate))[None], float)
-    mu = jnp.einsum("sp,...pf->...sf", onehot, mu_pair)
+    mu = jnp.take(mu_pair, jnp.asarray(data.stroke_pair), axis=-2)
     if spec.likelihood == "student_t":
         return dist.StudentT(spec.nu, mu, sigma)
     return dist.Normal(mu, sigma)
