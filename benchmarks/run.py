@@ -282,8 +282,9 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws: at 4 x 500 the gate (R-hat <= 1.01) failed in 2 of 3 runs (R-hat 1.016)
-    draws, warmup = (100, 100) if cfg.min_time < 1.0 else (700, 700)
+    # 4 x 700 draws: at 4 x 500 the gate (R-hat <= 1.01) failed in 2 of 3 runs (R-hat 1.016).
+    # 500 warmup: passed with seeds 0, 1, 2 (max R-hat 1.005-1.007, min ESS 824-1083).
+    draws, warmup = (100, 100) if cfg.min_time < 1.0 else (700, 500)
     t0 = time.perf_counter()
     fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=0, progress=False)
     ours = time.perf_counter() - t0

@@ -160,7 +160,7 @@ def _add_prior(tree, data: CohortData, spec: ModelSpec, seed: int, draws: int = 
         return {k: v["value"] for k, v in tr.items() if v["type"] in ("sample", "deterministic")}
 
     keys = jax.random.split(jax.random.key(seed + 1), draws)
-    vals = jax.jit(jax.vmap(one))(keys)  # one compilation, not one per operation
+    vals = jax.vmap(one)(keys)
     ds = {}
     for k, v in vals.items():
         v = np.asarray(v)[None]

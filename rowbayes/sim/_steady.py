@@ -165,17 +165,6 @@ def _grid(p: Params, n_drive: int, n_recovery: int):
     return h, f
 
 
-def _pitch_matrix(p: Params):
-    return jnp.array([[0.0, 1.0], [-p.k_theta / p.Iyy, -p.c_theta / p.Iyy]])
-
-
-def _compose_affine(first, second):
-    """(R, g) of y → R₂(R₁ y + g₁) + g₂ (associative; leading axes are steps)."""
-    R1, g1 = first
-    R2, g2 = second
-    return R2 @ R1, (R2 @ g1[..., None])[..., 0] + g2
-
-
 def _prefix(fn, elems, identity):
     """Inclusive prefix composition with the identity prepended: N steps -> N + 1 nodes.
 
@@ -193,40 +182,70 @@ def _prefix(fn, elems, identity):
 
 
 def _periodic_pitch(h, f, p: Params):
-    """Periodic (θ, θ̇) of the discrete RK4 map: node states (N + 1, 2), stage states (N, 4, 2)."""
-    A = _pitch_matrix(p)
-    eye = jnp.eye(2)
-    hA = h[:, None, None] * A[None]  # (N, 2, 2)
+    """Periodic (θ, θ̇) of the discrete RK4 map: node states (N + 1, 2), stage states (N, 4, 2).
 
-    def b(fk):  # forcing vector [0, torque / I] from (F, s, s_dot, s_ddot) rows
-        torque = p.k_trim * (fk[..., 1] - 0.5 * p.s_max) / p.Iyy
-        return jnp.stack([jnp.zeros_like(torque), torque], axis=-1)
+    2×2 matrices and 2-vectors are component tuples of (N,) arrays (see :func:`_mm`).
+    """
+    a10, a11 = -p.k_theta / p.Iyy, -p.c_theta / p.Iyy  # A = [[0, 1], [a10, a11]]
 
-    b0, bm, b1 = (b(fk) for fk in f)
+    def Ax(x0, x1):  # A applied to the vector (x0, x1)
+        return x1, a10 * x0 + a11 * x1
 
-    def Ax(x):  # A applied to each row of x (N, 2)
-        return jnp.einsum("ij,nj->ni", A, x)
+    zero, one = jnp.zeros_like(h), jnp.ones_like(h)
+
+    def torque(fk):  # θ̈ forcing k_trim (s − s_max/2) / I from (F, s, s_dot, s_ddot) rows
+        return p.k_trim * (fk[..., 1] - 0.5 * p.s_max) / p.Iyy
+
+    b0, bm, b1 = (torque(fk) for fk in f)
 
     # One RK4 step y -> R y + g; R = Σ (hA)^j / j!, g is the step taken from y = 0.
-    hA2 = hA @ hA
-    R = eye[None] + hA + hA2 / 2.0 + hA2 @ hA / 6.0 + hA2 @ hA2 / 24.0
-    hc = h[:, None]
-    k1 = b0
-    k2 = Ax(0.5 * hc * k1) + bm
-    k3 = Ax(0.5 * hc * k2) + bm
-    k4 = Ax(hc * k3) + b1
-    g = hc / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    hA = (zero, h, a10 * h, a11 * h)
+    hA2 = _mm(hA, hA)
+    hA3 = _mm(hA2, hA)
+    hA4 = _mm(hA2, hA2)
+    ident = (one, zero, zero, one)
+    R = tuple(
+        i + x + x2 / 2.0 + x3 / 6.0 + x4 / 24.0
+        for i, x, x2, x3, x4 in zip(ident, hA, hA2, hA3, hA4, strict=True)
+    )
+    k1 = (zero, b0)
+    k2 = Ax(0.5 * h * k1[0], 0.5 * h * k1[1])
+    k2 = (k2[0], k2[1] + bm)
+    k3 = Ax(0.5 * h * k2[0], 0.5 * h * k2[1])
+    k3 = (k3[0], k3[1] + bm)
+    k4 = Ax(h * k3[0], h * k3[1])
+    k4 = (k4[0], k4[1] + b1)
+    g = tuple(
+        h / 6.0 * (w + 2.0 * x + 2.0 * y + z) for w, x, y, z in zip(k1, k2, k3, k4, strict=True)
+    )
 
-    Rs, gs = _prefix(_compose_affine, (R, g), (eye, jnp.zeros(2)))
-    y0 = jnp.linalg.solve(eye - Rs[-1], gs[-1])
-    nodes = jnp.einsum("nij,j->ni", Rs, y0) + gs  # (N + 1, 2)
+    def compose(first, second):  # (R, g) of y -> R2 (R1 y + g1) + g2
+        (R1, g1), (R2, g2) = first, second
+        Rg = _mv(R2, *g1)
+        return _mm(R2, R1), (Rg[0] + g2[0], Rg[1] + g2[1])
+
+    scalar_eye = (jnp.ones(()), jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
+    Rs, gs = _prefix(compose, (R, g), (scalar_eye, (jnp.zeros(()), jnp.zeros(()))))
+    # periodic start: (I − Φ) y0 = c, a 2×2 system in closed form
+    m = (1.0 - Rs[0][-1], -Rs[1][-1], -Rs[2][-1], 1.0 - Rs[3][-1])
+    c0, c1 = gs[0][-1], gs[1][-1]
+    det = m[0] * m[3] - m[1] * m[2]
+    y0 = ((m[3] * c0 - m[1] * c1) / det, (m[0] * c1 - m[2] * c0) / det)
+    n0, n1 = _mv(Rs, *y0)
+    n0, n1 = n0 + gs[0], n1 + gs[1]  # (N + 1,)
 
     # Stage states of each step, as the coupled RK4 sees them.
-    y = nodes[:-1]
-    y2 = y + 0.5 * hc * (Ax(y) + b0)
-    y3 = y + 0.5 * hc * (Ax(y2) + bm)
-    y4 = y + hc * (Ax(y3) + bm)
-    return nodes, jnp.stack([y, y2, y3, y4], axis=1)
+    y = (n0[:-1], n1[:-1])
+
+    def stage(scale, x, b):  # y + scale (A x + [0, b])
+        ax = Ax(*x)
+        return y[0] + scale * ax[0], y[1] + scale * (ax[1] + b)
+
+    y2 = stage(0.5 * h, y, b0)
+    y3 = stage(0.5 * h, y2, bm)
+    y4 = stage(h, y3, bm)
+    stages = jnp.stack([jnp.stack(st, axis=-1) for st in (y, y2, y3, y4)], axis=1)
+    return jnp.stack([n0, n1], axis=-1), stages
 
 
 def _surge_coefficients(h, f, stage_states, p: Params, model: Model):
