@@ -81,5 +81,7 @@ ax.set(xlabel=r"$\alpha$ (rad$^{-2}$)", ylabel="mean speed (m/s)")
 
 # %%
 imu = synthetic_imu(st, p)
-print(f"az mean {float(jnp.mean(imu['az'])):.3f} m/s^2, gy = -omega: "
-      f"{bool(jnp.allclose(imu['gy'], -st.omega))}")
+print(
+    f"az mean {float(jnp.mean(imu['az'])):.3f} m/s^2, gy = -omega: "
+    f"{bool(jnp.allclose(imu['gy'], -st.omega))}"
+)

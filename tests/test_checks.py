@@ -11,12 +11,14 @@ def _tree(obs, pp, holdout=None):
     if holdout is not None:
         od["holdout"] = ("stroke", holdout)
     coords = {"feature": ["a", "b"]}
-    return xr.DataTree.from_dict({
-        "observed_data": xr.Dataset(od, coords=coords),
-        "posterior_predictive": xr.Dataset(
-            {"obs": (("chain", "draw", "stroke", "feature"), pp)}, coords=coords
-        ),
-    })
+    return xr.DataTree.from_dict(
+        {
+            "observed_data": xr.Dataset(od, coords=coords),
+            "posterior_predictive": xr.Dataset(
+                {"obs": (("chain", "draw", "stroke", "feature"), pp)}, coords=coords
+            ),
+        }
+    )
 
 
 def test_calibrated_predictions_pass_and_overconfident_ones_fail():

@@ -22,7 +22,11 @@ def test_notebook_runs(path, tmp_path):
     env = dict(os.environ, ROWBAYES_QUICK="1", MPLBACKEND="Agg")
     env.pop("XLA_FLAGS", None)
     res = subprocess.run(
-        [sys.executable, str(path)], cwd=tmp_path, env=env, capture_output=True, text=True,
+        [sys.executable, str(path)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
         timeout=600,
     )
     assert res.returncode == 0, res.stderr[-3000:]
