@@ -136,6 +136,24 @@ def test_predictive_and_loglik_come_from_the_recorded_draws():
     assert stats.kstest(z.ravel(), stats.t(spec.nu).cdf).pvalue > 1e-3
 
 
+def test_svi_draws_carry_predictive_and_loglik():
+    """The SVI path records mu_pair for each guide draw, so its posterior predictive and
+    log-likelihood come out like NUTS's: finite where observed, NaN where masked."""
+    from rowbayes.infer._fit import fit_svi
+
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=3, n_strokes=6, seed=1)
+    data = cohort_data(tab, spec)
+    data = dataclasses.replace(data, mask=data.mask & (np.arange(data.n_strokes) % 4 != 0)[:, None])
+    with jax.numpy_rank_promotion("allow"):  # NumPyro's AutoNormal.sample_posterior promotes
+        res = fit_svi(data, spec, draws=50, steps=300, progress=False)
+    shape = (1, 50, data.n_strokes, len(spec.features))
+    assert res.posterior_predictive.shape == res.log_likelihood.shape == shape
+    assert np.isfinite(res.posterior_predictive).all()
+    assert np.isfinite(res.log_likelihood[..., data.mask]).all()
+    assert np.isnan(res.log_likelihood[..., ~data.mask]).all()
+
+
 def test_posterior_file_round_trip(recovery, tmp_path):
     spec, _, _, fit = recovery
     path = save_datatree(fit.tree, tmp_path / "post.nc")
