@@ -1,21 +1,25 @@
 """Periodic steady state: one stroke whose end state equals its start.
 
 The forcing depends on time only and pitch does not depend on speed (DESIGN.md), so nothing here
-needs a sequential time loop:
+needs to iterate towards the periodic orbit:
 
 1. **Pitch** is linear with a time-only input. Each RK4 step is an affine map
-   y_{k+1} = R_k y_k + g_k; their composition over the stroke, y(T) = Φ y(0) + c, is an
-   associative scan, and the periodic start solves (I − Φ) y(0) = c: exact for the discrete
+   y_{k+1} = R_k y_k + g_k; their composition over the stroke, y(T) = Φ y(0) + c, is a product
+   of the step maps, and the periodic start solves (I − Φ) y(0) = c: exact for the discrete
    scheme, no iteration.
 2. **Surge**, with the pitch stage values fixed, is the scalar Riccati equation
    v̇ = c(t) − d(t) v² (for v > 0), c = (F − m_crew s̈)/M, d = k_d (1 + αθ² + βθ̇²)/M. With
    v = p/q it becomes the *linear* system p' = c q, q' = d p, whose RK4 step matrices compose
-   by another associative scan into a 2×2 monodromy matrix. The periodic orbit is its dominant
+   into a 2×2 monodromy matrix. The periodic orbit is its dominant
    eigenvector (the attracting one; the other eigenvalue is ≈ 1/λ), in closed form, so
    gradients are exact and cheap.
 3. ``method="shooting"`` solves the same orbit by Newton's method on v(T) − v(0) with the
    nonlinear RK4 in a scan and ``jax.lax.custom_root`` for implicit gradients. It is slower,
    but it does not need v > 0, and it cross-checks the Riccati path in the tests.
+
+The products are prefix scans (:func:`_prefix`) of 2×2 matrices held as component tuples
+(:func:`_mm`): on CPU both are several times faster than a parallel-prefix scan of stacked
+matrices, forward and in the gradient.
 
 The grid puts ``n_drive`` equal steps on the drive and ``n_recovery`` on the recovery, so the
 catch and the finish, where thrust and slide acceleration may jump, are always grid nodes and
@@ -163,6 +167,22 @@ def _grid(p: Params, n_drive: int, n_recovery: int):
         [jnp.full(n_drive, d * T / n_drive), jnp.full(n_recovery, (1.0 - d) * T / n_recovery)]
     )
     return h, f
+
+
+def _mm(X, Y):
+    """Product of 2×2 matrices held as component tuples (m00, m01, m10, m11) of equal-shape
+    arrays: elementwise arithmetic, which XLA fuses, instead of many tiny matrix products."""
+    return (
+        X[0] * Y[0] + X[1] * Y[2],
+        X[0] * Y[1] + X[1] * Y[3],
+        X[2] * Y[0] + X[3] * Y[2],
+        X[2] * Y[1] + X[3] * Y[3],
+    )
+
+
+def _mv(X, p, q):
+    """A component-tuple 2×2 matrix applied to the vector (p, q)."""
+    return X[0] * p + X[1] * q, X[2] * p + X[3] * q
 
 
 def _prefix(fn, elems, identity):
@@ -328,22 +348,6 @@ def _surge_full(v0, h, c, d, F, slide, aug, p: Params):
     return jnp.concatenate([y0[None], ys])
 
 
-def _mm(X, Y):
-    """Product of 2×2 matrices held as component tuples (m00, m01, m10, m11) of equal-shape
-    arrays: elementwise arithmetic, which XLA fuses, instead of many tiny matrix products."""
-    return (
-        X[0] * Y[0] + X[1] * Y[2],
-        X[0] * Y[1] + X[1] * Y[3],
-        X[2] * Y[0] + X[3] * Y[2],
-        X[2] * Y[1] + X[3] * Y[3],
-    )
-
-
-def _mv(X, p, q):
-    """A component-tuple 2×2 matrix applied to the vector (p, q)."""
-    return X[0] * p + X[1] * q, X[2] * p + X[3] * q
-
-
 def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     """Periodic surge orbit from the linearised Riccati system (see module docstring).
 
@@ -366,7 +370,10 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     K3 = _mm(A(2), E2)
     E3 = eye_plus(h, K3)
     K4 = _mm(A(3), E3)
-    M = eye_plus(h / 6.0, tuple(a + 2.0 * b + 2.0 * c_ + e for a, b, c_, e in zip(K1, K2, K3, K4)))
+    M = eye_plus(
+        h / 6.0,
+        tuple(a + 2.0 * b + 2.0 * c_ + e for a, b, c_, e in zip(K1, K2, K3, K4, strict=True)),
+    )
     ident = (jnp.ones(()), jnp.zeros(()), jnp.zeros(()), jnp.ones(()))
     P = _prefix(lambda first, second: _mm(second, first), M, ident)  # each (N + 1,)
 
