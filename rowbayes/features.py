@@ -92,13 +92,6 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
       IMU's absolute pitch carries its mounting and trim offset.
     - ``check_area``: −∫_recovery min(a, 0) dt, the negative surge impulse of the recovery,
       with the window's end values (at the finish and catch jumps) extrapolated from inside.
-
-    Integrals use the trapezoid rule on the non-uniform grid (second order; the recovery RMS
-    integrals with the Euler–Maclaurin end correction, fourth order; the check area with end
-    values extrapolated from inside its window, second order across the catch and finish
-    jumps; both need at least 3 recovery points): recovery windows run from the finish to the
-    next catch (the stroke's first point, periodically); stroke-wide means and the harmonic
-    transform are periodic.
     - ``acc_rms``: time RMS of surge acceleration over the stroke.
     - ``jerk_rms``: RMS of the time derivative of surge acceleration band-limited to 5 Hz
       (stroke harmonics, Parseval). The model's acceleration jumps at catch and finish, so an
@@ -110,6 +103,13 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
       recovery, with speed the drift-free (trapezoid) integral of surge acceleration, the
       stroke-mean acceleration removed, as a steady stroke has none.
     - ``drive_fraction``, ``stroke_rate_spm``: the stroke's timing.
+
+    Integrals use the trapezoid rule on the non-uniform grid (second order; the recovery RMS
+    integrals with the Euler–Maclaurin end correction, fourth order; the check area with end
+    values extrapolated from inside its window, second order across the catch and finish
+    jumps; both need at least 3 recovery points): recovery windows run from the finish to the
+    next catch (the stroke's first point, periodically); stroke-wide means and the harmonic
+    transform are periodic.
     """
     n_phase = curves.shape[0]
     acc, pitch, rate = curves[:, 0], curves[:, 1], curves[:, 2]

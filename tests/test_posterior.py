@@ -507,7 +507,7 @@ def test_population_dominated_athletes_are_flagged():
     athlete is flagged; one whose strokes pin the value down is not. The population sd is the
     posterior predictive of the hierarchy (checked against the lognormal's closed form)."""
     from rowbayes.infer import load_model_spec
-    from rowbayes.infer._run import population_sd
+    from rowbayes.infer._model import population_sd
 
     rng = np.random.default_rng(11)
     n = 4000

@@ -49,13 +49,12 @@ def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, c
     """
     lik = observation_model(data, spec, flat["mu_pair"], flat["noise"])
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
-    shape = lik.batch_shape
     if isinstance(lik, dist.StudentT):
-        eps = rng.standard_t(np.broadcast_to(np.asarray(lik.df), shape))
+        eps = rng.standard_t(np.broadcast_to(np.asarray(lik.df), lik.batch_shape))
     else:
-        eps = rng.standard_normal(size=shape)
+        eps = rng.standard_normal(size=lik.batch_shape)
     ppc = np.asarray(lik.loc) + np.asarray(lik.scale) * eps
-    ll = jax.jit(lambda d, x: d.log_prob(x))(lik, data.obs_filled()[None])
+    ll = lik.log_prob(data.obs_filled()[None])
     ll = np.where(data.mask[None], np.asarray(ll), np.nan)
     shape = (chains, -1, data.n_strokes, len(data.features))
     return ppc.reshape(shape), ll.reshape(shape)

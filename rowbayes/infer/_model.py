@@ -28,6 +28,7 @@ __all__ = [
     "observation_model",
     "predict_features",
     "param_values",
+    "population_sd",
 ]
 
 
@@ -170,6 +171,23 @@ def param_values(spec: ModelSpec, n_athletes: int) -> dict:
                 else:
                     u = loc + scale * numpyro.sample(f"{ps.name}_z", dist.Normal(0.0, 1.0))
             out[ps.name] = numpyro.deterministic(ps.name, _inverse(ps.transform, u))
+    return out
+
+
+def population_sd(tree, spec: ModelSpec, seed: int = 0) -> dict[str, float]:
+    """Posterior predictive sd of a new athlete's value of each per-athlete parameter: one
+    draw of the transformed value loc + scale · ε (ε ~ N(0, 1)) per posterior draw of the
+    hyperparameters, on the natural scale. An athlete whose posterior is about this wide is
+    known only through the population, not through their own strokes."""
+    post = tree["posterior"].to_dataset()
+    rng = np.random.default_rng(seed + 2)
+    out = {}
+    for ps in spec.parameters:
+        loc, scale = f"{ps.name}_loc", f"{ps.name}_scale"
+        if ps.level != "athlete" or loc not in post or scale not in post:
+            continue
+        u = post[loc].values + post[scale].values * rng.standard_normal(post[loc].shape)
+        out[ps.name] = float(np.std(np.asarray(_inverse(ps.transform, u))))
     return out
 
 

@@ -11,7 +11,7 @@ import pandas as pd
 from ._config import ModelSpec
 from ._diagnostics import GateReport, check_convergence, record_gate, summary_table
 from ._fit import fit_nuts, fit_svi
-from ._model import CohortData, _inverse, cohort_data, param_values
+from ._model import CohortData, cohort_data, param_values, population_sd
 from ._posterior import to_datatree_from_samples
 from ._sysid import fit_sysid
 
@@ -128,23 +128,6 @@ def fit_table(
     pop_sd = population_sd(tree, spec, seed)
     summary = summary_table(tree, names, prob=0.90, prior_sd=prior_sd, population_sd=pop_sd)
     return Fit(tree, gate, summary, data)
-
-
-def population_sd(tree, spec: ModelSpec, seed: int = 0) -> dict[str, float]:
-    """Posterior predictive sd of a new athlete's value of each per-athlete parameter: one
-    draw of the transformed value loc + scale · ε (ε ~ N(0, 1)) per posterior draw of the
-    hyperparameters, on the natural scale. An athlete whose posterior is about this wide is
-    known only through the population, not through their own strokes."""
-    post = tree["posterior"].to_dataset()
-    rng = np.random.default_rng(seed + 2)
-    out = {}
-    for ps in spec.parameters:
-        loc, scale = f"{ps.name}_loc", f"{ps.name}_scale"
-        if ps.level != "athlete" or loc not in post or scale not in post:
-            continue
-        u = post[loc].values + post[scale].values * rng.standard_normal(post[loc].shape)
-        out[ps.name] = float(np.std(np.asarray(_inverse(ps.transform, u))))
-    return out
 
 
 def _add_prior(tree, data: CohortData, spec: ModelSpec, seed: int, draws: int = 400) -> None:
