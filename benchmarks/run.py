@@ -283,13 +283,20 @@ def measure_cohort_fit(cfg: Config) -> str:
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     # 4 x 700 draws: at 4 x 500 the gate (R-hat <= 1.01) failed in 2 of 3 runs (R-hat 1.016).
-    # 500 warmup: passed with seeds 0, 1, 2 (max R-hat 1.005-1.007, min ESS 824-1083).
-    draws, warmup = (100, 100) if cfg.min_time < 1.0 else (700, 500)
-    t0 = time.perf_counter()
-    fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=0, progress=False)
-    ours = time.perf_counter() - t0
-    g = fit.gate
-    ess_s = g.min_ess_bulk / ours
+    # 500 warmup: at 300 the adaptation had not settled (109 leapfrog steps per draw after it).
+    quick = cfg.min_time < 1.0
+    draws, warmup = (100, 100) if quick else (700, 500)
+    seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
+    runs = []
+    for s in seeds:
+        jax.clear_caches()  # each fit compiles afresh, as in a new process
+        t0 = time.perf_counter()
+        fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=s, progress=False)
+        runs.append((time.perf_counter() - t0, fit))
+    ours = statistics.median(t for t, _ in runs)
+    gates = [f.gate for _, f in runs]
+    fit = runs[0][1]
+    ess_s = statistics.median(g.min_ess_bulk / t for (t, _), g in zip(runs, gates, strict=True))
     post = fit.tree["posterior"].to_dataset()
     cover = []
     for name in ("recovery_blend", "alpha", "thrust_scale"):
@@ -304,15 +311,22 @@ def measure_cohort_fit(cfg: Config) -> str:
     t0 = time.perf_counter()
     seed.seed_sysid(real, mp)
     theirs = time.perf_counter() - t0
+
+    def each(values) -> str:
+        return "/".join(values)
+
     return (
         f"seed cohort, 36 athletes x ~19 strokes: rowbayes NUTS 4 chains x {draws} draws "
-        f"(+{warmup} warmup, chains parallel on {jax.local_device_count()} host devices) "
-        f"{ours:.1f} s incl. compile, gate {'passed' if g.passed else 'FAILED'}"
-        f" (max R-hat {g.max_rhat:.3f}, min bulk ESS {g.min_ess_bulk:.0f}, "
-        f"{g.n_divergent} divergences), {ess_s:.2f} min-ESS/s, 90% intervals cover the truth: "
-        f"{', '.join(cover)}; seed least_squares SysID of ONE athlete (max_nfev=6, point "
-        f"estimate) {theirs:.1f} s; target cohort <= one seed fit: "
-        f"{'met' if ours <= theirs else 'NOT met'}, ratio={theirs / ours:.3f}"
+        f"(+{warmup} warmup, chains parallel on {jax.local_device_count()} host devices), "
+        f"seeds {each(map(str, seeds))}: {each(f'{t:.1f}' for t, _ in runs)} s incl. compile "
+        f"(median {ours:.1f} s), gate passed {sum(g.passed for g in gates)}/{len(gates)} "
+        f"(max R-hat {each(f'{g.max_rhat:.3f}' for g in gates)}, min bulk ESS "
+        f"{each(f'{g.min_ess_bulk:.0f}' for g in gates)}, divergences "
+        f"{each(str(g.n_divergent) for g in gates)}), median {ess_s:.2f} min-ESS/s, "
+        f"90% intervals (seed {seeds[0]}) cover the truth: {', '.join(cover)}; seed "
+        f"least_squares SysID of ONE athlete (max_nfev=6, point estimate) {theirs:.1f} s; "
+        f"target cohort <= one seed fit: {'met' if ours <= theirs else 'NOT met'}, "
+        f"ratio={theirs / ours:.3f}"
     )
 
 

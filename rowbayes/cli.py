@@ -28,6 +28,27 @@ def _configure_jax(host_devices: int | None = None) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    cache = _compilation_cache_dir()
+    if cache is not None and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        try:
+            os.makedirs(cache, mode=0o700, exist_ok=True)
+        except OSError:  # no writable cache folder: compile every time, as without one
+            return
+        jax.config.update("jax_compilation_cache_dir", cache)
+
+
+def _compilation_cache_dir() -> str | None:
+    """Folder where compiled XLA programs persist between runs (JAX's persistent compilation
+    cache; a rerun of the same fit skips the ~10 s compilation of its sampler):
+    ``$ROWBAYES_COMPILE_CACHE`` (a folder, or ``off``), else ``$XDG_CACHE_HOME/rowbayes/jax``
+    or ``~/.cache/rowbayes/jax``. The cache holds executable code: keep it private."""
+    value = os.environ.get("ROWBAYES_COMPILE_CACHE", "").strip()
+    if value.lower() in ("off", "0", "no", "false", "none"):
+        return None
+    if value:
+        return os.path.expanduser(value)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "rowbayes", "jax")
 
 
 def _parse_set(items: list[str]) -> dict[str, object]:

@@ -6,6 +6,8 @@ from pathlib import Path
 # Before JAX initialises its backend: two CPU devices so parallel-chain code paths run.
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The CLI's persistent compilation cache stays off: tests compile afresh and write nothing to ~
+os.environ.setdefault("ROWBAYES_COMPILE_CACHE", "off")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

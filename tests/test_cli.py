@@ -134,3 +134,52 @@ def test_demo_runs_end_to_end(tmp_path, capsys):
     summary = pd.read_csv(out / "steady_state_summary.csv")
     assert list(summary.preset) == ["seed", "8+"]
     assert main(["demo", "--out", str(out)]) == 2  # not empty: needs --force
+
+
+def test_compilation_cache_folder_from_the_environment(monkeypatch, tmp_path):
+    from rowbayes.cli import _compilation_cache_dir
+
+    monkeypatch.setenv("ROWBAYES_COMPILE_CACHE", "off")
+    assert _compilation_cache_dir() is None
+    monkeypatch.setenv("ROWBAYES_COMPILE_CACHE", str(tmp_path / "c"))
+    assert _compilation_cache_dir() == str(tmp_path / "c")
+    monkeypatch.delenv("ROWBAYES_COMPILE_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _compilation_cache_dir() == str(tmp_path / "xdg" / "rowbayes" / "jax")
+
+
+def test_cli_keeps_compiled_programs_between_runs(tmp_path):
+    """A fresh `rowbayes` process writes its compiled programs to the cache folder (private),
+    and a second identical run reads them instead of compiling (JAX's cache-hit counter)."""
+    import os
+    import subprocess
+    import sys
+
+    cache = tmp_path / "cache"
+    env = {
+        **os.environ,
+        "ROWBAYES_COMPILE_CACHE": str(cache),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",  # cache even quick compilations
+    }
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    script = (
+        "import sys, jax.monitoring as m; hits = []; "
+        "m.register_event_listener(lambda e, **k: hits.append(e) if e.endswith('cache_hits') "
+        "else None); from rowbayes.cli import main; "
+        "r = main(['simulate', '--steady', '--model', 'baseline', '--out', sys.argv[1]]); "
+        "print('hits', len(hits)); sys.exit(r)"
+    )
+    runs = []
+    for name in ("a.csv", "b.csv"):
+        out = subprocess.run(
+            [sys.executable, "-c", script, str(tmp_path / name)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert out.returncode == 0, out.stderr
+        runs.append(int(out.stdout.split("hits")[-1]))
+        assert any(cache.iterdir())
+    assert (cache.stat().st_mode & 0o077) == 0
+    assert runs[0] == 0 and runs[1] > 0

@@ -153,3 +153,48 @@ def test_centred_and_non_centred_are_the_same_prior():
     for name in ("alpha", "recovery_blend", "thrust_scale"):
         x, y = np.asarray(a[name])[:, 0], np.asarray(b[name])[:, 0]
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
+
+
+def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
+    """``prior_draws`` (the model's sample statements without the simulator) draws what the
+    full model's prior predictive draws (two-sample KS, p > 0.001), and each chain starts at
+    the median of its own block of 15 draws, mapped to the unconstrained space."""
+    from scipy import stats
+
+    from rowbayes.infer._model import prior_draws
+
+    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    tab = pd.DataFrame({"athlete_id": ["a", "b"], "stroke_rate_spm": [30.0, 31.0]})
+    for f in spec.features:
+        tab[f] = 0.0
+    data = cohort_data(tab, spec)
+    prior = prior_draws(jax.random.key(1), data, spec, 2000)
+    full = prior_predictive(jax.random.key(2), data, spec, draws=2000)
+    assert prior.values["noise"].shape == (2000, len(spec.features))
+    assert "obs" not in prior.values and "mu_pair" not in prior.values
+    for name in ("alpha", "recovery_blend", "thrust_scale", "alpha_scale", "noise"):
+        x, y = (
+            prior.values[name].reshape(2000, -1)[:, 0],
+            np.asarray(full[name]).reshape(2000, -1)[:, 0],
+        )
+        assert stats.ks_2samp(x, y).pvalue > 1e-3, name
+    # latent sites only, each with its map to the unconstrained space
+    assert set(prior.transforms) == {
+        "alpha_loc", "alpha_scale", "alpha_z", "recovery_blend_loc", "recovery_blend_scale",
+        "recovery_blend_u", "thrust_scale_loc", "thrust_scale_scale", "thrust_scale_u", "noise",
+    }  # fmt: skip
+    init = prior.initial_params(chains=3)
+    assert init["alpha_z"].shape == (3, 2) and init["noise"].shape == (3, len(spec.features))
+    scale = prior.values["alpha_scale"]
+    for c in range(3):  # positive site: log of the block's median
+        np.testing.assert_allclose(
+            init["alpha_scale"][c], np.log(np.median(scale[15 * c : 15 * (c + 1)])), rtol=1e-12
+        )
+    assert len(set(init["alpha_scale"].tolist())) == 3  # each chain its own start
+    small = prior_draws(jax.random.key(3), data, spec, 20)
+    block = np.r_[15:20, 0:10]  # the second chain's block wraps around the 20 draws
+    np.testing.assert_allclose(
+        small.initial_params(chains=2)["noise"][1],
+        np.log(np.median(small.values["noise"][block], axis=0)),
+        rtol=1e-12,
+    )

@@ -12,7 +12,7 @@ from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_media
 from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
 
 from ._config import ModelSpec
-from ._model import CohortData, observation_model, rowing_model
+from ._model import CohortData, observation_model, prior_draws, rowing_model
 
 __all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
@@ -69,21 +69,33 @@ def fit_nuts(
     warmup: int = 1000,
     seed: int = 0,
     target_accept: float = 0.9,
-    max_tree_depth: int = 8,
+    max_tree_depth: int | tuple[int, int] = (5, 8),
+    init_params: dict | None = None,
     progress: bool = True,
 ) -> FitResult:
     """NUTS in float64, chains in parallel over the available devices (CPU cores), or
     vectorized (one batched simulator call for all chains) when there are fewer devices than
     chains.
 
-    Starts from the prior median (robust: no extreme initial draws of the non-centred z).
+    ``max_tree_depth`` is ``(warmup, sampling)``: warmup trees stop at depth 5 (31 leapfrog
+    steps). The first adaptation window runs with a unit mass matrix, where a posterior that
+    knows one parameter to 1 % of another's spread makes full-depth trees of 255 steps; a capped
+    tree is still a valid transition, and the adaptation only needs the chain to move. On the
+    seed cohort this cut the warmup's leapfrog steps from 78 to ≤ 31 per iteration.
+
+    ``init_params``: unconstrained starting points [chain, ...] (``PriorDraws.initial_params``);
+    by default each chain starts at the median of 15 prior draws (NumPyro's
+    ``init_to_median``, computed here without the simulator, so the compiled sampler holds
+    one copy of the model's gradient fewer).
     """
-    kernel = NUTS(
-        rowing_model,
-        target_accept_prob=target_accept,
-        max_tree_depth=max_tree_depth,
-        init_strategy=init_to_median(num_samples=15),
-    )
+    key = jax.random.key(seed)
+    k_run, k_ppc, k_init = jax.random.split(key, 3)
+    if init_params is None:
+        init_params = prior_draws(k_init, data, spec, 15 * chains).initial_params(chains)
+    if chains == 1:
+        init_params = {k: v[0] for k, v in init_params.items()}
+    # (no init_strategy: with init_params given, NumPyro's search for a valid start is unused)
+    kernel = NUTS(rowing_model, target_accept_prob=target_accept, max_tree_depth=max_tree_depth)
     method = "parallel" if jax.local_device_count() >= chains else "vectorized"
     mcmc = MCMC(
         kernel,
@@ -93,10 +105,13 @@ def fit_nuts(
         chain_method=method,
         progress_bar=progress,
     )
-    key = jax.random.key(seed)
-    k_run, k_ppc = jax.random.split(key)
     mcmc.run(
-        k_run, data, spec, obs=data.obs_filled(), extra_fields=("num_steps", "energy", "diverging")
+        k_run,
+        data,
+        spec,
+        obs=data.obs_filled(),
+        init_params=init_params,
+        extra_fields=("num_steps", "energy", "diverging"),
     )
     flat = mcmc.get_samples()
     samples = _group(flat, chains)

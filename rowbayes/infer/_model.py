@@ -29,6 +29,8 @@ __all__ = [
     "predict_features",
     "param_values",
     "population_sd",
+    "PriorDraws",
+    "prior_draws",
 ]
 
 
@@ -206,8 +208,7 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         pair_values, jnp.asarray(data.pair_rate)
     )
     numpyro.deterministic("mu_pair", mu_pair)
-    with numpyro.plate("feature", len(data.features)):
-        tau = numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
+    tau = _noise(data, spec)
     lik = observation_model(data, spec, mu_pair, tau)
     with (
         numpyro.plate("stroke", data.n_strokes, dim=-2),
@@ -215,6 +216,65 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         numpyro.handlers.mask(mask=jnp.asarray(data.mask)),
     ):
         numpyro.sample("obs", lik, obs=obs)
+
+
+def _noise(data: CohortData, spec: ModelSpec):
+    """Sample the noise factors τ_f [feature] (inside a model)."""
+    with numpyro.plate("feature", len(data.features)):
+        return numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
+
+
+@dataclass(frozen=True)
+class PriorDraws:
+    """Draws from the model's prior of its latent sites and natural-scale parameters.
+
+    ``values``: site name -> array [draw, ...]; ``transforms``: latent site name -> the
+    bijection from the site's support to the unconstrained space NUTS samples in.
+    """
+
+    values: dict
+    transforms: dict
+
+    def initial_params(self, chains: int, per_chain: int = 15) -> dict:
+        """A starting point per chain in the unconstrained space [chain, ...]: each latent
+        site's median over ``per_chain`` prior draws, a different block of draws for each chain
+        (NumPyro's ``init_to_median(per_chain)``, without running the simulator). Blocks wrap
+        around when ``chains × per_chain`` exceeds the draws."""
+        n = len(next(iter(self.values.values())))
+        out = {}
+        for name, transform in self.transforms.items():
+            x = np.asarray(self.values[name])
+            blocks = [x[(np.arange(per_chain) + per_chain * c) % n] for c in range(chains)]
+            med = np.stack([np.median(b, axis=0) for b in blocks])
+            out[name] = np.asarray(transform(jnp.asarray(med)))
+        return out
+
+
+def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
+    """The model's sample statements without the simulator or the likelihood."""
+    param_values(spec, data.n_athletes)
+    _noise(data, spec)
+
+
+def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraws:
+    """``draws`` draws of the parameters (latent sites and natural-scale values) from the
+    model's prior; no simulator calls."""
+    from numpyro.distributions.transforms import biject_to
+    from numpyro.handlers import seed, trace
+
+    supports = {}  # filled while vmap traces `one` (supports are static)
+
+    def one(k):
+        with trace() as tr, seed(rng_seed=k):
+            _latent_prior(data, spec)
+        for n, s in tr.items():
+            if s["type"] == "sample" and not s["is_observed"]:
+                supports[n] = s["fn"].support
+        return {n: s["value"] for n, s in tr.items() if s["type"] in ("sample", "deterministic")}
+
+    values = {k: np.asarray(v) for k, v in jax.vmap(one)(jax.random.split(key, draws)).items()}
+    transforms = {n: biject_to(support).inv for n, support in supports.items()}
+    return PriorDraws(values, transforms)
 
 
 def observation_model(data: CohortData, spec: ModelSpec, mu_pair, tau):

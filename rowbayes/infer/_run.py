@@ -11,13 +11,14 @@ import pandas as pd
 from ._config import ModelSpec
 from ._diagnostics import GateReport, check_convergence, record_gate, summary_table
 from ._fit import fit_nuts, fit_svi
-from ._model import CohortData, cohort_data, param_values, population_sd
+from ._model import CohortData, PriorDraws, cohort_data, population_sd, prior_draws
 from ._posterior import to_datatree_from_samples
 from ._sysid import fit_sysid
 
 __all__ = ["Fit", "fit_table", "parameter_names", "METHODS"]
 
 METHODS = ("nuts", "svi", "map")
+PRIOR_DRAWS = 400  # draws in the posterior file's `prior` group
 
 
 @dataclass(frozen=True)
@@ -84,9 +85,18 @@ def fit_table(
         "source": str(source),
     }
     sysid = None
+    # prior draws for the `prior` group, and the NUTS chains' starting points
+    prior = prior_draws(jax.random.key(seed + 1), data, spec, PRIOR_DRAWS)
     if method == "nuts":
         res = fit_nuts(
-            fit_data, spec, chains=chains, draws=draws, warmup=warmup, seed=seed, progress=progress
+            fit_data,
+            spec,
+            chains=chains,
+            draws=draws,
+            warmup=warmup,
+            seed=seed,
+            init_params=prior.initial_params(chains),
+            progress=progress,
         )
     elif method == "svi":
         res = fit_svi(fit_data, spec, draws=draws, seed=seed, progress=progress)
@@ -114,7 +124,7 @@ def fit_table(
         dims=_dims(spec),
         extra_attrs=extra,
     )
-    _add_prior(tree, data, spec, seed)
+    _add_prior(tree, data, prior)
     if holdout_every > 0:
         tree.attrs["holdout_strokes"] = int(held.sum())
         tree["observed_data"] = tree["observed_data"].to_dataset().assign(holdout=("stroke", held))
@@ -130,25 +140,19 @@ def fit_table(
     return Fit(tree, gate, summary, data)
 
 
-def _add_prior(tree, data: CohortData, spec: ModelSpec, seed: int, draws: int = 400) -> None:
+def _add_prior(tree, data: CohortData, prior: PriorDraws) -> None:
     """A ``prior`` group: parameter draws from the prior (the parameters alone: no simulator
     calls), so summaries can say how much narrower than its prior each posterior is."""
     import xarray as xr
-    from numpyro.handlers import seed as nseed
-    from numpyro.handlers import trace
 
-    def one(key):
-        with trace() as tr, nseed(rng_seed=key):
-            param_values(spec, data.n_athletes)
-        return {k: v["value"] for k, v in tr.items() if v["type"] in ("sample", "deterministic")}
-
-    keys = jax.random.split(jax.random.key(seed + 1), draws)
-    vals = jax.vmap(one)(keys)
     ds = {}
-    for k, v in vals.items():
+    for k, v in prior.values.items():
         v = np.asarray(v)[None]
-        if v.ndim == 3:
+        if k == "noise":
+            ds[k] = (("chain", "draw", "feature"), v)
+        elif v.ndim == 3:
             ds[k] = (("chain", "draw", "athlete"), v)
         elif v.ndim == 2:
             ds[k] = (("chain", "draw"), v)
-    tree["prior"] = xr.Dataset(ds, coords={"athlete": list(data.athlete_ids)})
+    coords = {"athlete": list(data.athlete_ids), "feature": list(data.features)}
+    tree["prior"] = xr.Dataset(ds, coords=coords)
