@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
@@ -47,15 +48,23 @@ def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, c
     (or normal) variates from NumPy: JAX's Student-t sampler (a gamma rejection loop) takes
     seconds to compile, longer than the draws themselves.
     """
-    lik = observation_model(data, spec, flat["mu_pair"], flat["noise"])
+    obs = data.obs_filled()[None]
+
+    @jax.jit  # one small compilation; op by op, the gathers and log-density compiled ~20 times
+    def location_scale_loglik(mu_pair, tau):
+        lik = observation_model(data, spec, mu_pair, tau)
+        df = lik.df if isinstance(lik, dist.StudentT) else None
+        return lik.loc, jnp.broadcast_to(lik.scale, lik.batch_shape), df, lik.log_prob(obs)
+
+    loc, scale, df, ll = location_scale_loglik(flat["mu_pair"], flat["noise"])
+    loc, scale, ll = np.asarray(loc), np.asarray(scale), np.asarray(ll)
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
-    if isinstance(lik, dist.StudentT):
-        eps = rng.standard_t(np.broadcast_to(np.asarray(lik.df), lik.batch_shape))
+    if df is not None:
+        eps = rng.standard_t(np.asarray(df), size=loc.shape)
     else:
-        eps = rng.standard_normal(size=lik.batch_shape)
-    ppc = np.asarray(lik.loc) + np.asarray(lik.scale) * eps
-    ll = lik.log_prob(data.obs_filled()[None])
-    ll = np.where(data.mask[None], np.asarray(ll), np.nan)
+        eps = rng.standard_normal(size=loc.shape)
+    ppc = loc + scale * eps
+    ll = np.where(data.mask[None], ll, np.nan)
     shape = (chains, -1, data.n_strokes, len(data.features))
     return ppc.reshape(shape), ll.reshape(shape)
 
