@@ -345,6 +345,7 @@ def _cmd_fit(args) -> int:
         draws=args.draws,
         warmup=args.warmup,
         seed=args.seed,
+        target_accept=args.target_accept,
         progress=not args.quiet,
         source=source,
         holdout_every=args.holdout_every,
@@ -367,6 +368,29 @@ def _cmd_fit(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        return value
+
+    return parse
+
+
+def _open_unit_interval(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is not between 0 and 1 (e.g. 0.95)")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="rowbayes",
@@ -467,13 +491,21 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--model", required=True, help="model config, e.g. models/seed_hull_imu.toml")
     fp.add_argument("--out", required=True, help="output posterior .nc")
     fp.add_argument("--method", choices=("nuts", "svi", "map"), default="nuts")
-    fp.add_argument("--chains", type=int, default=4)
-    fp.add_argument("--draws", type=int, default=1000)
-    fp.add_argument("--warmup", type=int, default=1000)
+    fp.add_argument("--chains", type=_int_at_least(1), default=4)
+    fp.add_argument("--draws", type=_int_at_least(1), default=1000)
+    fp.add_argument("--warmup", type=_int_at_least(0), default=1000)
     fp.add_argument("--seed", type=int, default=0)
     fp.add_argument(
+        "--target-accept",
+        type=_open_unit_interval,
+        default=0.9,
+        metavar="P",
+        help="NUTS target acceptance probability (default 0.9); raise it (0.95, 0.99) when "
+        "the gate reports divergent transitions",
+    )
+    fp.add_argument(
         "--holdout-every",
-        type=int,
+        type=_int_at_least(0),
         default=0,
         metavar="K",
         help="leave every K-th stroke out of the fit for predictive checks",

@@ -248,11 +248,14 @@ def test_fit_cli(tmp_path, capsys):
         "20",
         "--warmup",
         "5",
+        "--target-accept",
+        "0.85",
         "--quiet",
     ]
     assert main([*args, "--strict"]) == 3  # too short to converge: the gate fails loudly
     captured = capsys.readouterr()
     assert "DIAGNOSTICS GATE FAILED" in captured.err and out.exists()
+    assert load_datatree(out).attrs["target_accept"] == 0.85
     assert "alpha" in captured.out and "A00" in captured.out
     assert main(args) == 2  # exists
     assert "--force" in capsys.readouterr().err
@@ -260,3 +263,19 @@ def test_fit_cli(tmp_path, capsys):
     bad.write_text("[model]\npreset = 'seed'\n")
     assert main(["fit", str(table), "--model", str(bad), "--out", str(tmp_path / "x.nc")]) == 2
     assert "likelihood.features" in capsys.readouterr().err
+    for option, value in [("--target-accept", "1.5"), ("--draws", "0"), ("--chains", "two")]:
+        with pytest.raises(SystemExit) as exc:  # argparse: one usage line naming the option
+            main(
+                [
+                    "fit",
+                    str(table),
+                    "--model",
+                    str(cfg),
+                    "--out",
+                    str(tmp_path / "y.nc"),
+                    option,
+                    value,
+                ]
+            )
+        assert exc.value.code == 2 and option in capsys.readouterr().err
+    assert not (tmp_path / "y.nc").exists()

@@ -31,9 +31,9 @@ MAX_LISTED = 5  # offending elements listed per (variable, check); the rest are 
 
 ADVICE = {
     "rhat": (
-        "chains disagree (R-hat): run more warmup and draws (e.g. num_warmup=2000, "
-        "num_samples=2000); if it persists, look for multimodality or a poorly identified "
-        "parameter (rank plots) and tighten its prior"
+        "chains disagree (R-hat): run more warmup and draws (rowbayes fit --warmup 2000 "
+        "--draws 2000; num_warmup, num_samples in NumPyro); if it persists, look for "
+        "multimodality or a poorly identified parameter (rank plots) and tighten its prior"
     ),
     "ess": (
         "too few effective draws (ESS): increase num_samples or num_chains; strong "
@@ -41,8 +41,8 @@ ADVICE = {
         "or rescale the parameters"
     ),
     "divergent": (
-        "divergent transitions bias the posterior: raise target_accept_prob (e.g. 0.95 or "
-        "0.99) and re-run"
+        "divergent transitions bias the posterior: raise the target acceptance and re-run "
+        "(rowbayes fit --target-accept 0.95, or 0.99; target_accept_prob in NumPyro)"
     ),
     "noncentred": (
         "use a non-centred parameterisation of the per-athlete effects "

@@ -59,14 +59,17 @@ def fit_table(
     draws: int = 1000,
     warmup: int = 1000,
     seed: int = 0,
+    target_accept: float = 0.9,
     progress: bool = True,
     source: str = "features table",
     holdout_every: int = 0,
 ) -> Fit:
     """Features table -> posterior tree with diagnostics, prior draws and posterior predictive.
 
-    ``holdout_every = k > 0`` leaves every k-th stroke out of the likelihood (their cells are
-    masked) so the posterior predictive can be checked on strokes the fit has not seen.
+    ``target_accept`` is NUTS's target acceptance probability (raise it when the gate reports
+    divergent transitions). ``holdout_every = k > 0`` leaves every k-th stroke out of the
+    likelihood (their cells are masked) so the posterior predictive can be checked on strokes
+    the fit has not seen.
     """
     if method not in METHODS:
         raise ValueError(f"method={method!r} must be one of {', '.join(METHODS)}")
@@ -81,6 +84,7 @@ def fit_table(
         "draws": draws,
         "warmup": warmup,
         "seed": seed,
+        "target_accept": target_accept,
         "holdout_every": holdout_every,
         "source": str(source),
     }
@@ -95,6 +99,7 @@ def fit_table(
             draws=draws,
             warmup=warmup,
             seed=seed,
+            target_accept=target_accept,
             init_params=prior.initial_params(chains),
             progress=progress,
         )
