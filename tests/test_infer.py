@@ -279,3 +279,48 @@ def test_fit_cli(tmp_path, capsys):
             )
         assert exc.value.code == 2 and option in capsys.readouterr().err
     assert not (tmp_path / "y.nc").exists()
+
+
+def test_discrepancy_offsets_each_athletes_prediction_by_rho_sigma_z(tmp_path):
+    """``likelihood.discrepancy``: at the same parameters, ``mu_pair`` moves by
+    δ_af = z_af ρ_f τ_f s_f, the same for every rate bin of one athlete; a fit records ρ, z and
+    their prior in the posterior file."""
+    from numpyro.handlers import seed, substitute, trace
+
+    from rowbayes.infer import rowing_model
+
+    base = _small_spec()
+    spec = dataclasses.replace(base, discrepancy=0.5)
+    tab, _ = _cohort(base, n_athletes=2, n_strokes=6, seed=4)
+    tab.loc[tab.index[:3], "stroke_rate_spm"] = 34.0  # athlete A00: two rate bins
+    data = cohort_data(tab, spec)
+    assert len(data.pair_rate) == 3
+    rng = np.random.default_rng(0)
+    fixed = {
+        "alpha_loc": 0.8, "alpha_scale": 0.3, "alpha_z": rng.normal(size=2),
+        "recovery_blend_loc": 0.0, "recovery_blend_scale": 1.0, "recovery_blend_u": [0.5, -1.0],
+        "thrust_scale_loc": 0.0, "thrust_scale_scale": 0.1, "thrust_scale_u": [0.02, -0.03],
+        "noise": [0.5, 0.7, 0.9, 1.1], "discrepancy": [0.2, 0.4, 0.6, 0.8],
+        "discrepancy_z": rng.normal(size=(2, 4)),
+    }  # fmt: skip
+    fixed = {k: jnp.asarray(v, dtype=float) for k, v in fixed.items()}
+
+    def mu(s):
+        model = substitute(seed(rowing_model, 0), data=fixed)
+        return np.asarray(trace(model).get_trace(data, s)["mu_pair"]["value"])
+
+    delta = (
+        np.asarray(fixed["discrepancy_z"])
+        * np.asarray(fixed["discrepancy"])
+        * np.asarray(fixed["noise"])
+        * data.feature_scale
+    )
+    np.testing.assert_allclose(mu(spec) - mu(base), delta[data.pair_athlete], rtol=1e-10)
+
+    fit = fit_table(tab, spec, chains=2, draws=30, warmup=30, seed=0, progress=False)
+    post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
+    assert post["discrepancy"].dims == ("chain", "draw", "feature")
+    assert post["discrepancy_z"].dims == ("chain", "draw", "athlete", "feature")
+    assert prior["discrepancy"].dims == ("chain", "draw", "feature")
+    assert np.all(post["discrepancy"].values > 0)
+    assert fit.tree["posterior_predictive"]["obs"].shape == (2, 30, data.n_strokes, 4)

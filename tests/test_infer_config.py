@@ -44,6 +44,11 @@ def _base():
         ),
         (lambda d: d["likelihood"].update(nu=-1), "likelihood.nu", "must be positive"),
         (
+            lambda d: d["likelihood"].update(discrepancy=0),
+            "likelihood.discrepancy",
+            "must be positive",
+        ),
+        (
             lambda d: d["parameters"].update(gamma={"level": "fixed", "value": 1}),
             "parameters.gamma",
             "unknown parameter",
@@ -198,3 +203,11 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
         np.log(np.median(small.values["noise"][block], axis=0)),
         rtol=1e-12,
     )
+
+
+def test_discrepancy_is_optional_and_round_trips():
+    d = _base()
+    assert parse_model_spec(d).discrepancy is None
+    d["likelihood"]["discrepancy"] = 0.5
+    spec = parse_model_spec(d)
+    assert spec.discrepancy == 0.5 and spec.as_dict()["likelihood"]["discrepancy"] == 0.5

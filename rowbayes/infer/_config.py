@@ -70,6 +70,7 @@ class ModelSpec:
     likelihood: str = "student_t"
     nu: float = 5.0
     noise_prior: float = 1.0
+    discrepancy: float | None = None
     n_drive: int = 16
     n_recovery: int = 16
     rate_bin_spm: float = 2.0
@@ -114,6 +115,7 @@ class ModelSpec:
                 "family": self.likelihood,
                 "nu": self.nu,
                 "noise_prior": self.noise_prior,
+                **({} if self.discrepancy is None else {"discrepancy": self.discrepancy}),
             },
             "simulator": {"n_drive": self.n_drive, "n_recovery": self.n_recovery},
             "data": {"rate_bin_spm": self.rate_bin_spm},
@@ -176,12 +178,15 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
     n_recovery = int(_number(sim, "n_recovery", "simulator.", source, positive=True, default=16))
 
     lik = _table(d, "likelihood", source)
-    _unknown(lik, {"family", "nu", "noise_prior", "features"}, "likelihood.", source)
+    _unknown(lik, {"family", "nu", "noise_prior", "discrepancy", "features"}, "likelihood.", source)
     family = lik.get("family", "student_t")
     if family not in ("student_t", "normal"):
         raise _err(source, "likelihood.family", f"{family!r} unknown", "use student_t or normal")
     nu = _number(lik, "nu", "likelihood.", source, positive=True, default=5.0)
     noise_prior = _number(lik, "noise_prior", "likelihood.", source, positive=True, default=1.0)
+    discrepancy = None
+    if "discrepancy" in lik:
+        discrepancy = _number(lik, "discrepancy", "likelihood.", source, positive=True)
     feats = lik.get("features")
     if not isinstance(feats, list) or not feats:
         raise _err(source, "likelihood.features", "must be a non-empty list of feature names")
@@ -264,6 +269,7 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         likelihood=family,
         nu=nu,
         noise_prior=noise_prior,
+        discrepancy=discrepancy,
         n_drive=n_drive,
         n_recovery=n_recovery,
         rate_bin_spm=rate_bin,

@@ -201,14 +201,21 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     s_f the feature's robust spread in the data and τ_f ~ HalfNormal(noise_prior) (see
     :func:`observation_model`). Masked cells (features a sensor set does not provide)
     contribute nothing.
+
+    With ``likelihood.discrepancy = d`` in the config, μ gains a per-(athlete, feature) offset
+    δ_af = ρ_f σ_f z_af, z_af ~ N(0, 1), ρ_f ~ HalfNormal(d): what the simulator cannot say
+    about one athlete's session (sensor mounting and offsets, rigging, technique the model
+    lacks), in units of the per-stroke noise σ_f. The recorded ``mu_pair`` includes it.
     """
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
     mu_pair = jax.vmap(lambda vals, r: predict_features(vals, r, spec))(
         pair_values, jnp.asarray(data.pair_rate)
     )
-    numpyro.deterministic("mu_pair", mu_pair)
     tau = _noise(data, spec)
+    if spec.discrepancy is not None:
+        mu_pair = mu_pair + _discrepancy(data, spec, tau)[data.pair_athlete]
+    numpyro.deterministic("mu_pair", mu_pair)
     lik = observation_model(data, spec, mu_pair, tau)
     with (
         numpyro.plate("stroke", data.n_strokes, dim=-2),
@@ -222,6 +229,19 @@ def _noise(data: CohortData, spec: ModelSpec):
     """Sample the noise factors τ_f [feature] (inside a model)."""
     with numpyro.plate("feature", len(data.features)):
         return numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
+
+
+def _discrepancy(data: CohortData, spec: ModelSpec, tau):
+    """Sample the per-(athlete, feature) offsets δ [athlete, feature] (inside a model): ρ_f
+    stroke-noise sds times z ~ N(0, 1), non-centred (19 strokes pin an offset to ≈ 0.23 sd)."""
+    with numpyro.plate("feature", len(data.features)):
+        rho = numpyro.sample("discrepancy", dist.HalfNormal(spec.discrepancy))
+    with (
+        numpyro.plate("athlete_offset", data.n_athletes, dim=-2),  # "athlete" is dim -1
+        numpyro.plate("feature", len(data.features), dim=-1),
+    ):
+        z = numpyro.sample("discrepancy_z", dist.Normal(0.0, 1.0))
+    return z * (rho * tau * jnp.asarray(data.feature_scale))[None, :]
 
 
 @dataclass(frozen=True)
@@ -253,7 +273,9 @@ class PriorDraws:
 def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
     """The model's sample statements without the simulator or the likelihood."""
     param_values(spec, data.n_athletes)
-    _noise(data, spec)
+    tau = _noise(data, spec)
+    if spec.discrepancy is not None:
+        _discrepancy(data, spec, tau)
 
 
 def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraws:

@@ -42,7 +42,13 @@ def parameter_names(spec: ModelSpec) -> list[str]:
 
 
 def _dims(spec: ModelSpec) -> dict:
-    dims = {"obs": ["stroke", "feature"], "noise": ["feature"], "mu_pair": ["pair", "feature"]}
+    dims = {
+        "obs": ["stroke", "feature"],
+        "noise": ["feature"],
+        "mu_pair": ["pair", "feature"],
+        "discrepancy": ["feature"],
+        "discrepancy_z": ["athlete", "feature"],
+    }
     for p in spec.parameters:
         if p.level == "athlete":
             dims[p.name] = ["athlete"]
@@ -108,7 +114,7 @@ def fit_table(
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
     keep = set(parameter_names(spec)) | {
-        k for k in res.samples if k.endswith(("_z", "_u")) or k == "noise"
+        k for k in res.samples if k.endswith(("_z", "_u")) or k in ("noise", "discrepancy")
     }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(
@@ -153,8 +159,10 @@ def _add_prior(tree, data: CohortData, prior: PriorDraws) -> None:
     ds = {}
     for k, v in prior.values.items():
         v = np.asarray(v)[None]
-        if k == "noise":
+        if k in ("noise", "discrepancy"):
             ds[k] = (("chain", "draw", "feature"), v)
+        elif k == "discrepancy_z":
+            ds[k] = (("chain", "draw", "athlete", "feature"), v)
         elif v.ndim == 3:
             ds[k] = (("chain", "draw", "athlete"), v)
         elif v.ndim == 2:
