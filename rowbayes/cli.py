@@ -309,7 +309,9 @@ def _print_fit(fit, truth=None) -> None:
     """The summary table on stdout (with a ``truth`` column when known), the gate on stderr."""
     from .infer import format_gate
 
-    cols = ["parameter", "athlete", "mean", "q05", "q95", "rhat", "ess_bulk"]
+    cols = ["parameter", "athlete", "element", "mean", "q05", "q95", "rhat", "ess_bulk"]
+    if not fit.summary["element"].astype(bool).any():  # e.g. a feature, for the discrepancy
+        cols.remove("element")
     summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
     prior, pop = fit.summary["prior_dominated"], fit.summary["population_dominated"]
     summary["note"] = [

@@ -323,4 +323,6 @@ def test_discrepancy_offsets_each_athletes_prediction_by_rho_sigma_z(tmp_path):
     assert post["discrepancy_z"].dims == ("chain", "draw", "athlete", "feature")
     assert prior["discrepancy"].dims == ("chain", "draw", "feature")
     assert np.all(post["discrepancy"].values > 0)
+    rows = fit.summary[fit.summary.parameter == "discrepancy"]
+    assert list(rows.element) == list(spec.features) and rows.prior_sd.gt(0).all()
     assert fit.tree["posterior_predictive"]["obs"].shape == (2, 30, data.n_strokes, 4)

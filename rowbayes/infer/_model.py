@@ -233,7 +233,8 @@ def _noise(data: CohortData, spec: ModelSpec):
 
 def _discrepancy(data: CohortData, spec: ModelSpec, tau):
     """Sample the per-(athlete, feature) offsets δ [athlete, feature] (inside a model): ρ_f
-    stroke-noise sds times z ~ N(0, 1), non-centred (19 strokes pin an offset to ≈ 0.23 sd)."""
+    stroke-noise sds times z ~ N(0, 1). Non-centred: the offsets (ρ ≈ 0.1–0.2 on the seed
+    cohort) are small next to what an athlete's ~20 strokes pin down (≈ 0.23 sd)."""
     with numpyro.plate("feature", len(data.features)):
         rho = numpyro.sample("discrepancy", dist.HalfNormal(spec.discrepancy))
     with (

@@ -32,13 +32,14 @@ class Fit:
 
 
 def parameter_names(spec: ModelSpec) -> list[str]:
-    """Posterior variables a user reads: per-athlete parameters, then population ones."""
+    """Posterior variables a user reads: per-athlete parameters, then population ones (and
+    the discrepancy's per-feature scale, when the model has one)."""
     per = [p.name for p in spec.parameters if p.level == "athlete"]
     pooled = [p.name for p in spec.parameters if p.level == "pooled"]
     hyper = [
         f"{p.name}_{k}" for p in spec.parameters if p.level == "athlete" for k in ("loc", "scale")
     ]
-    return per + pooled + hyper
+    return per + pooled + hyper + (["discrepancy"] if spec.discrepancy is not None else [])
 
 
 def _dims(spec: ModelSpec) -> dict:
@@ -114,7 +115,7 @@ def fit_table(
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
     keep = set(parameter_names(spec)) | {
-        k for k in res.samples if k.endswith(("_z", "_u")) or k in ("noise", "discrepancy")
+        k for k in res.samples if k.endswith(("_z", "_u")) or k == "noise"
     }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(
@@ -135,7 +136,7 @@ def fit_table(
         dims=_dims(spec),
         extra_attrs=extra,
     )
-    _add_prior(tree, data, prior)
+    _add_prior(tree, data, prior, _dims(spec))
     if holdout_every > 0:
         tree.attrs["holdout_strokes"] = int(held.sum())
         tree["observed_data"] = tree["observed_data"].to_dataset().assign(holdout=("stroke", held))
@@ -151,21 +152,11 @@ def fit_table(
     return Fit(tree, gate, summary, data)
 
 
-def _add_prior(tree, data: CohortData, prior: PriorDraws) -> None:
+def _add_prior(tree, data: CohortData, prior: PriorDraws, dims: dict) -> None:
     """A ``prior`` group: parameter draws from the prior (the parameters alone: no simulator
     calls), so summaries can say how much narrower than its prior each posterior is."""
     import xarray as xr
 
-    ds = {}
-    for k, v in prior.values.items():
-        v = np.asarray(v)[None]
-        if k in ("noise", "discrepancy"):
-            ds[k] = (("chain", "draw", "feature"), v)
-        elif k == "discrepancy_z":
-            ds[k] = (("chain", "draw", "athlete", "feature"), v)
-        elif v.ndim == 3:
-            ds[k] = (("chain", "draw", "athlete"), v)
-        elif v.ndim == 2:
-            ds[k] = (("chain", "draw"), v)
+    ds = {k: (("chain", "draw", *dims.get(k, ())), v[None]) for k, v in prior.values.items()}
     coords = {"athlete": list(data.athlete_ids), "feature": list(data.features)}
     tree["prior"] = xr.Dataset(ds, coords=coords)
