@@ -231,6 +231,13 @@ def _noise(data: CohortData, spec: ModelSpec):
         return numpyro.sample("noise", dist.HalfNormal(spec.noise_prior))
 
 
+def _noise_sd(data: CohortData, tau):
+    """σ_f = τ_f s_f [..., feature], each feature's per-stroke noise sd (leading axes of
+    ``tau`` broadcast)."""
+    tau = jnp.asarray(tau)
+    return tau * jnp.asarray(data.feature_scale).reshape((1,) * (tau.ndim - 1) + (-1,))
+
+
 def _discrepancy(data: CohortData, spec: ModelSpec, tau):
     """Sample the per-(athlete, feature) offsets δ [athlete, feature] (inside a model): ρ_f
     stroke-noise sds times z ~ N(0, 1). Non-centred: the offsets (ρ ≈ 0.1–0.2 on the seed
@@ -242,7 +249,7 @@ def _discrepancy(data: CohortData, spec: ModelSpec, tau):
         numpyro.plate("feature", len(data.features), dim=-1),
     ):
         z = numpyro.sample("discrepancy_z", dist.Normal(0.0, 1.0))
-    return z * (rho * tau * jnp.asarray(data.feature_scale))[None, :]
+    return z * (rho * _noise_sd(data, tau))[None, :]
 
 
 @dataclass(frozen=True)
@@ -309,9 +316,7 @@ def observation_model(data: CohortData, spec: ModelSpec, mu_pair, tau):
     predictive and log-likelihood come from the recorded ``mu_pair`` and ``noise`` draws
     without running the simulator again.
     """
-    tau = jnp.asarray(tau)
-    scale = jnp.asarray(data.feature_scale).reshape((1,) * (tau.ndim - 1) + (-1,))
-    sigma = jnp.expand_dims(tau * scale, -2)
+    sigma = jnp.expand_dims(_noise_sd(data, tau), -2)
     mu = jnp.take(mu_pair, jnp.asarray(data.stroke_pair), axis=-2)
     if spec.likelihood == "student_t":
         return dist.StudentT(spec.nu, mu, sigma)
