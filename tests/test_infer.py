@@ -20,6 +20,7 @@ from rowbayes.infer import (
     prior_predictive,
     save_datatree,
 )
+from rowbayes.infer._model import _forward, _inverse
 
 MODELS = Path(__file__).parents[1] / "models"
 PARAMS = ("alpha", "recovery_blend", "thrust_scale")
@@ -69,13 +70,8 @@ def test_posterior_narrows_where_the_fisher_information_says(recovery):
     u0 = {p.name: p.loc.loc for p in spec.inferred}
 
     def mu(u):
-        vals = {
-            "alpha": jnp.exp(u[0]),
-            "recovery_blend": jax.nn.sigmoid(u[1]),
-            "thrust_scale": jnp.exp(u[2]),
-            "beta": 0.15,
-        }
-        return predict_features(vals, rate, spec)
+        vals = {k: _inverse(spec.param(k).transform, u[i]) for i, k in enumerate(PARAMS)}
+        return predict_features({**vals, "beta": 0.15}, rate, spec)
 
     J = jax.jacfwd(mu)(jnp.array([u0["alpha"], u0["recovery_blend"], u0["thrust_scale"]]))
     n_per = data.n_strokes / data.n_athletes
@@ -84,15 +80,15 @@ def test_posterior_narrows_where_the_fisher_information_says(recovery):
     ratio = dict(zip(PARAMS, info * prior_var, strict=True))
     # measured: posterior sd / prior sd of the transformed parameter, median over athletes
     post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
-    tf = {
-        p.name: (np.log if p.transform == "log" else lambda x: np.log(x / (1 - x)))
-        for p in spec.inferred
-    }
+
+    def transformed(k, x):
+        return np.asarray(_forward(spec.param(k).transform, x)).reshape(-1, 4)
+
     shrink = {
         k: float(
             np.median(
-                tf[k](post[k].values).reshape(-1, 4).std(axis=0)
-                / tf[k](prior[k].values).reshape(-1, 4).std(axis=0)
+                transformed(k, post[k].values).std(axis=0)
+                / transformed(k, prior[k].values).std(axis=0)
             )
         )
         for k in PARAMS

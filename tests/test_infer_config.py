@@ -67,6 +67,11 @@ def _base():
         ),
         (lambda d: d["model"].update(overrides={}), "model.overrides", "not 'blend'"),
         (
+            lambda d: d["parameters"]["alpha"].update(transform="linear"),
+            "parameters.alpha.transform",
+            "use 'log'",
+        ),
+        (
             lambda d: d["parameters"]["alpha"].update(centered="yes"),
             "parameters.alpha.centered",
             "true or false",
@@ -132,7 +137,28 @@ def test_prior_predictive_has_the_model_shapes():
     draws = prior_predictive(jax.random.key(0), data, spec, draws=3)
     assert draws["obs"].shape == (3, 12, len(spec.features))
     assert draws["alpha"].shape == (3, 3) and np.all(np.asarray(draws["alpha"]) > 0)
-    blend = np.asarray(draws["recovery_blend"])
+    # each value is its config transform's inverse of the sampled transformed value
+    assert spec.param("recovery_blend").transform == "linear"
+    np.testing.assert_array_equal(draws["recovery_blend"], draws["recovery_blend_u"])
+    np.testing.assert_allclose(
+        draws["alpha"],
+        np.exp(draws["alpha_loc"][:, None] + draws["alpha_scale"][:, None] * draws["alpha_z"]),
+        rtol=1e-12,
+    )
+    logit = parse_model_spec(
+        {
+            **_base(),
+            "parameters": {
+                **_base()["parameters"],
+                "recovery_blend": {
+                    **_base()["parameters"]["recovery_blend"],
+                    "transform": "logit",
+                    "loc": [0.0, 1.0],
+                },
+            },
+        }
+    )
+    blend = np.asarray(prior_predictive(jax.random.key(0), data, logit, draws=3)["recovery_blend"])
     assert np.all((blend > 0) & (blend < 1))
     assert np.all(np.isfinite(np.asarray(draws["obs"])))
 

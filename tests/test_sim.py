@@ -23,6 +23,7 @@ from rowbayes.sim import (
     thrust_shape,
 )
 from rowbayes.sim._dynamics import N_STATE, V, rk4_step
+from rowbayes.sim._forcing import recovery_forcing
 
 # --- parameters ---------------------------------------------------------------------------
 
@@ -35,7 +36,7 @@ from rowbayes.sim._dynamics import N_STATE, V, rk4_step
         ("k_drag", 0.0),
         ("drive_fraction", 1.0),
         ("drive_fraction", 0.0),
-        ("recovery_blend", 1.5),
+        ("recovery_blend", 2.5),
         ("beta_a", 1.0),
         ("Iyy", 0.0),
         ("alpha", -0.1),
@@ -164,6 +165,21 @@ def test_slide_derivatives_are_consistent():
         _, s0, v0, _ = forcing_at_time(jnp.array([0.0, p.period - 1e-12]), p)
         np.testing.assert_allclose(s0[0], s0[1], atol=1e-9)
         np.testing.assert_allclose(v0[0], v0[1], atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "blend, overshoot",
+    [(-1.0, 0.0), (0.0, 0.0), (1.0, 0.0), (1.1, 1.925e-5), (1.5, 1.477e-3), (2.0, 7.35e-3)],
+)
+def test_blends_outside_zero_one_extrapolate_the_slide_as_documented(blend, overshoot):
+    """Params' docstring: the blended recovery slide is monotone for w <= 1 and for w > 1
+    overshoots its ends by the stated fraction of s_max (fine grid over the recovery)."""
+    p = Params(recovery_shape="blend", recovery_blend=blend)
+    u = jnp.linspace(0.0, 1.0, 200001)
+    s = np.asarray(recovery_forcing(u, p)[1]) / p.s_max
+    assert np.max(s) - 1.0 == pytest.approx(overshoot, rel=1e-3, abs=1e-12)
+    assert -np.min(s) == pytest.approx(overshoot, rel=1e-3, abs=1e-12)  # symmetric at the catch
+    assert np.all(np.diff(s) <= 1e-15) == (overshoot == 0.0)
 
 
 # --- reference problems -------------------------------------------------------------------

@@ -13,15 +13,18 @@ from ..sim import PRESETS, preset
 
 __all__ = ["ModelSpec", "ParamSpec", "Normal", "load_model_spec", "parse_model_spec", "PARAMETERS"]
 
-#: Parameters a model may infer: natural-scale transform and the Params field it sets.
-#: ``thrust_scale`` multiplies the preset's F_peak (a nuisance: the athlete's force level).
+#: Parameters a model may infer: the transforms their priors may be written on (the first is
+#: the default; ``transform = "..."`` in a config picks another) and the Params field each
+#: sets. ``thrust_scale`` multiplies the preset's F_peak (a nuisance: the athlete's force
+#: level). ``recovery_blend`` may be ``linear``: the shape family extended past its ends
+#: (see :class:`rowbayes.sim.Params`), so that an athlete at 0 or 1 is an interior point.
 PARAMETERS = MappingProxyType(
     {
-        "alpha": ("log", "alpha"),
-        "beta": ("log", "beta"),
-        "recovery_blend": ("logit", "recovery_blend"),
-        "drive_fraction": ("logit", "drive_fraction"),
-        "thrust_scale": ("log", "F_peak"),
+        "alpha": (("log",), "alpha"),
+        "beta": (("log",), "beta"),
+        "recovery_blend": (("logit", "linear"), "recovery_blend"),
+        "drive_fraction": (("logit",), "drive_fraction"),
+        "thrust_scale": (("log",), "F_peak"),
     }
 )
 LEVELS = ("athlete", "pooled", "fixed")
@@ -31,7 +34,7 @@ OBSERVABLES = (*FEATURES, "gps_speed")
 
 @dataclass(frozen=True)
 class Normal:
-    """A normal prior on the transformed (log / logit) scale."""
+    """A normal prior on the transformed (log / logit / linear) scale."""
 
     loc: float
     scale: float
@@ -218,14 +221,22 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         level = pd.get("level")
         if level not in LEVELS:
             raise _err(source, f"{prefix}level", f"{level!r} unknown", f"use {', '.join(LEVELS)}")
-        transform = PARAMETERS[pname][0]
+        allowed = PARAMETERS[pname][0]
+        transform = pd.get("transform", allowed[0])
+        if transform not in allowed:
+            raise _err(
+                source,
+                f"{prefix}transform",
+                f"{transform!r} is not a transform of {pname}",
+                f"use {' or '.join(repr(t) for t in allowed)}",
+            )
         if level == "fixed":
             _unknown(pd, {"level", "value"}, prefix, source)
             params.append(
                 ParamSpec(pname, level, transform, value=_number(pd, "value", prefix, source))
             )
             continue
-        _unknown(pd, {"level", "loc", "scale", "centered"}, prefix, source)
+        _unknown(pd, {"level", "loc", "scale", "centered", "transform"}, prefix, source)
         loc = pd.get("loc")
         if not (isinstance(loc, list) and len(loc) == 2):
             raise _err(

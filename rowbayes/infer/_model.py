@@ -130,8 +130,17 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     )
 
 
+#: Natural value from its transformed value, and back, per config transform.
+_INVERSE = {"log": jnp.exp, "logit": jax.nn.sigmoid, "linear": lambda u: u}
+_FORWARD = {"log": jnp.log, "logit": jax.scipy.special.logit, "linear": lambda x: x}
+
+
 def _inverse(transform: str, u):
-    return jnp.exp(u) if transform == "log" else jax.nn.sigmoid(u)
+    return _INVERSE[transform](u)
+
+
+def _forward(transform: str, x):
+    return _FORWARD[transform](x)
 
 
 def predict_features(values: dict, rate, spec: ModelSpec):

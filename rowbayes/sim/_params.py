@@ -32,7 +32,7 @@ PARAM_RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "beta_a": (1.0, _INF, False, False),
     "beta_b": (1.0, _INF, False, False),
     "s_max": (0.0, 2.0, True, True),
-    "recovery_blend": (0.0, 1.0, True, True),
+    "recovery_blend": (-1.0, 2.0, True, True),
     "Iyy": (0.0, _INF, False, False),
     "k_theta": (0.0, _INF, False, False),
     "c_theta": (0.0, _INF, True, False),
@@ -96,7 +96,10 @@ class Params(eqx.Module):
     beta_a, beta_b : Beta(a, b) drive-shape exponents, a, b > 1 (eq. 5) [-].
     s_max : slide travel of the crew centre of mass [m].
     recovery_blend : weight w of the quintic recovery in the ``blend`` shape, 0 = cosine,
-        1 = quintic smoothstep [-].
+        1 = quintic smoothstep [-]. Values in [−1, 2] extrapolate the family linearly, so a
+        model may put an athlete at either end as an interior point: the slide stays monotone
+        for w ≤ 1 (down to w ≈ −5) and for w > 1 overshoots its ends near the catch and finish
+        by 1.9e-5 (w = 1.1), 1.5e-3 (w = 1.5) and 7.4e-3 (w = 2) of ``s_max``.
     Iyy : pitch inertia I_θ [kg m²] (eq. 14).
     k_theta : pitch restoring stiffness k_θ [N m rad⁻¹].
     c_theta : pitch damping c_θ [N m s rad⁻¹].
