@@ -77,7 +77,7 @@ def fit_nuts(
     draws: int = 1000,
     warmup: int = 1000,
     seed: int = 0,
-    target_accept: float = 0.8,
+    target_accept: float = 0.9,
     max_tree_depth: int | tuple[int, int] = (5, 8),
     init_params: dict | None = None,
     progress: bool = True,
