@@ -282,7 +282,8 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws: at 4 x 500 the gate (R-hat <= 1.01) failed in 3 of 3 runs (R-hat 1.010-1.013).
+    # 4 x 700 draws: at 4 x 500 (target acceptance 0.8) the gate (R-hat <= 1.01) failed in 3 of
+    # 3 runs (R-hat 1.010-1.013).
     # 300 warmup: enough since the blend is on its natural scale (README, Benchmarks).
     quick = cfg.min_time < 1.0
     draws, warmup = (100, 100) if quick else (700, 300)

@@ -145,20 +145,11 @@ def test_prior_predictive_has_the_model_shapes():
         np.exp(draws["alpha_loc"][:, None] + draws["alpha_scale"][:, None] * draws["alpha_z"]),
         rtol=1e-12,
     )
-    logit = parse_model_spec(
-        {
-            **_base(),
-            "parameters": {
-                **_base()["parameters"],
-                "recovery_blend": {
-                    **_base()["parameters"]["recovery_blend"],
-                    "transform": "logit",
-                    "loc": [0.0, 1.0],
-                },
-            },
-        }
-    )
-    blend = np.asarray(prior_predictive(jax.random.key(0), data, logit, draws=3)["recovery_blend"])
+    d = _base()
+    d["parameters"]["recovery_blend"].update(transform="logit", loc=[0.0, 1.0])
+    logit = prior_predictive(jax.random.key(0), data, parse_model_spec(d), draws=3)
+    blend = np.asarray(logit["recovery_blend"])
+    np.testing.assert_allclose(blend, 1 / (1 + np.exp(-logit["recovery_blend_u"])), rtol=1e-12)
     assert np.all((blend > 0) & (blend < 1))
     assert np.all(np.isfinite(np.asarray(draws["obs"])))
 

@@ -26,7 +26,7 @@ __all__ = ["SysIdEstimate", "fit_sysid"]
 
 @dataclass(frozen=True)
 class SysIdEstimate:
-    """Per-athlete least-squares results on the transformed (log / logit) scale.
+    """Per-athlete least-squares results on the transformed (log / logit / linear) scale.
 
     ``estimate`` [athlete, param], ``gn_cov`` [athlete, param, param] (Gauss–Newton),
     ``bootstrap`` [replicate, athlete, param], ``cost`` [athlete] (½ Σ r²), ``jac_rank``
