@@ -211,26 +211,23 @@ def _periodic_pitch(h, f, p: Params):
     def Ax(x0, x1):  # A applied to the vector (x0, x1)
         return x1, a10 * x0 + a11 * x1
 
-    zero = jnp.zeros_like(h)
+    zero, one = jnp.zeros_like(h), jnp.ones_like(h)
 
     def torque(fk):  # θ̈ forcing k_trim (s − s_max/2) / I from (F, s, s_dot, s_ddot) rows
         return p.k_trim * (fk[..., 1] - 0.5 * p.s_max) / p.Iyy
 
     b0, bm, b1 = (torque(fk) for fk in f)
 
-    # One RK4 step y -> R y + g; R = Σ (hA)^j / j!, g is the step taken from y = 0. The steps
-    # take two sizes (drive, recovery): R is formed for each and broadcast to the steps.
-    h2 = jnp.stack([h[0], h[-1]])
-    hA = (jnp.zeros(2), h2, a10 * h2, a11 * h2)
+    # One RK4 step y -> R y + g; R = Σ (hA)^j / j!, g is the step taken from y = 0.
+    hA = (zero, h, a10 * h, a11 * h)
     hA2 = _mm(hA, hA)
     hA3 = _mm(hA2, hA)
     hA4 = _mm(hA2, hA2)
-    R2 = tuple(
+    ident = (one, zero, zero, one)
+    R = tuple(
         i + x + x2 / 2.0 + x3 / 6.0 + x4 / 24.0
-        for i, x, x2, x3, x4 in zip((1.0, 0.0, 0.0, 1.0), hA, hA2, hA3, hA4, strict=True)
+        for i, x, x2, x3, x4 in zip(ident, hA, hA2, hA3, hA4, strict=True)
     )
-    drive = h == h[0]
-    R = tuple(jnp.where(drive, r[0], r[1]) for r in R2)
     k1 = (zero, b0)
     k2 = Ax(0.5 * h * k1[0], 0.5 * h * k1[1])
     k2 = (k2[0], k2[1] + bm)
