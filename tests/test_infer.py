@@ -132,6 +132,46 @@ def test_predictive_and_loglik_come_from_the_recorded_draws():
     assert stats.kstest(z.ravel(), stats.t(spec.nu).cdf).pvalue > 1e-3
 
 
+def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
+    """The model's potential and its gradient with each pair's kinematics solved once
+    (``CohortData.kinematics``) equal those solving them inside the likelihood; a spec whose
+    kinematics differ from the ones the data were arranged for does not use them."""
+    from numpyro.infer.util import initialize_model
+
+    from rowbayes.infer._model import _basis_for, rowing_model
+
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=3, n_strokes=6, seed=2)
+    data = cohort_data(tab, spec)
+    assert _basis_for(data, spec) is not None
+    plain = dataclasses.replace(data, kinematics=None)
+
+    def potential(d):
+        obs = {"obs": d.obs_filled()}
+        info = initialize_model(
+            jax.random.key(0), rowing_model, model_args=(d, spec), model_kwargs=obs
+        )
+        return info.param_info.z, jax.value_and_grad(info.potential_fn)
+
+    z, with_basis = potential(data)
+    _, without = potential(plain)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        x = jax.tree.map(lambda v: v + 0.3 * rng.standard_normal(np.shape(v)), z)
+        (a, ga), (b, gb) = with_basis(x), without(x)
+        assert float(a) == pytest.approx(float(b), rel=1e-12)
+        for k in ga:
+            np.testing.assert_allclose(ga[k], gb[k], rtol=1e-9, atol=1e-9 * float(jnp.abs(a)))
+    # beta is fixed in the spec and sets the basis key: another value must not reuse it
+    params = [dataclasses.replace(p, value=0.3) if p.name == "beta" else p for p in spec.parameters]
+    other = dataclasses.replace(spec, parameters=tuple(params))
+    assert _basis_for(data, other) is None
+    # a spec that infers the drive fraction changes the kinematics: no basis at all
+    eight = load_model_spec(MODELS / "eight_hull_imu_gps.toml")
+    tab8 = tab.assign(**{f: 0.0 for f in eight.features})
+    assert cohort_data(tab8, eight).kinematics is None
+
+
 def test_svi_draws_carry_predictive_and_loglik():
     """The SVI path records mu_pair for each guide draw, so its posterior predictive and
     log-likelihood come out like NUTS's: finite where observed, NaN where masked."""

@@ -14,6 +14,7 @@ from rowbayes.sim import (
     PRESETS,
     Params,
     forcing_at_time,
+    kinematics_basis,
     preset,
     replace,
     shape_mean,
@@ -373,6 +374,56 @@ def test_vmap_over_a_batched_params_pytree():
             recovery_shape="blend",
         )
         assert float(v[i]) == pytest.approx(float(steady_state(q).v_mean), rel=1e-12)
+
+
+@pytest.mark.parametrize("model", ["baseline", "multibody"])
+@pytest.mark.parametrize("method", ["riccati", "shooting"])
+@pytest.mark.parametrize("norm", ["peak", "impulse"])
+def test_kinematics_basis_gives_the_same_strokes(model, method, norm):
+    """Two pitch solves (blend 0 and 1) reproduce the kinematics at any blend and thrust, so
+    the steady stroke from the basis equals the one solved from the Params (to rounding)."""
+    base = preset("seed", recovery_shape="blend", thrust_norm=norm)
+    basis = kinematics_basis(base, n_drive=16, n_recovery=16, model=model)
+    for alpha, beta, blend, f_peak in [
+        (2.5, 0.15, 0.4, 3000.0),
+        (0.8, 0.0, -0.6, 2500.0),  # blends outside [0, 1] (the linear extension)
+        (4.0, 0.4, 1.7, 3600.0),
+    ]:
+        q = replace(base, alpha=alpha, beta=beta, recovery_blend=blend, F_peak=f_peak)
+        a = steady_state(q, n_drive=16, n_recovery=16, model=model, method=method)
+        b = steady_state(
+            q, n_drive=16, n_recovery=16, model=model, method=method, kinematics=basis.at(q)
+        )
+        for field in ("v", "a", "a_left", "theta", "omega", "omega_dot", "s", "s_ddot"):
+            x, y = np.asarray(getattr(a, field)), np.asarray(getattr(b, field))
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-12 * max(np.max(np.abs(x)), 1e-300))
+        for field in ("E_in", "W_dist", "x"):
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), rtol=1e-12)
+
+
+def test_kinematics_basis_batches_and_checks_its_grid():
+    rates = jnp.array([24.0, 30.0, 36.0])
+    base = preset("seed", recovery_shape="blend")
+    basis = jax.vmap(
+        lambda r: kinematics_basis(replace(base, stroke_rate_spm=r), n_drive=8, n_recovery=8)
+    )(rates)
+    assert basis.base.h.shape == (3, 16)
+
+    def v_mean(r, b):
+        q = replace(base, stroke_rate_spm=r, recovery_blend=0.3)
+        return steady_state(q, n_drive=8, n_recovery=8, kinematics=b.at(q)).v_mean
+
+    got = jax.vmap(v_mean)(rates, basis)
+    want = [
+        steady_state(
+            replace(base, stroke_rate_spm=r, recovery_blend=0.3), n_drive=8, n_recovery=8
+        ).v_mean
+        for r in rates
+    ]
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+    one = kinematics_basis(base, n_drive=8, n_recovery=8)
+    with pytest.raises(ValueError, match="kinematics has 16 steps"):
+        steady_state(base, n_drive=16, n_recovery=16, kinematics=one.at(base))
 
 
 # --- the seed's claims, as property tests -------------------------------------------------

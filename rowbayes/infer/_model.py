@@ -8,6 +8,7 @@ never reads files.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +19,7 @@ import pandas as pd
 
 from .._errors import InputError
 from ..features import simulated_curves, stroke_features
-from ..sim import replace, steady_state
+from ..sim import KinematicsBasis, kinematics_basis, replace, steady_state
 from ._config import PARAMETERS, ModelSpec
 
 __all__ = [
@@ -51,6 +52,10 @@ class CohortData:
     pair_athlete : int array [pair]; pair_rate : float array [pair] [strokes/min].
     feature_scale : float array [feature]: a robust spread of each feature (median absolute
         deviation × 1.4826 over all strokes), the unit of the noise prior.
+    kinematics : (key, KinematicsBasis [pair, ...]) or None: each pair's forcing and pitch,
+        solved once by :func:`cohort_data` for the spec it was given (``key``). The model uses
+        it when its spec has the same key and infers only drag and thrust parameters; else it
+        solves the kinematics inside the likelihood (the same strokes, slower).
     """
 
     athlete_ids: tuple[str, ...]
@@ -62,6 +67,7 @@ class CohortData:
     pair_athlete: np.ndarray
     pair_rate: np.ndarray
     feature_scale: np.ndarray
+    kinematics: tuple | None = None
 
     @property
     def n_athletes(self) -> int:
@@ -127,6 +133,7 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
         pair_athlete=pairs[:, 0].astype(np.int32),
         pair_rate=pair_rate,
         feature_scale=scale,
+        kinematics=_pair_kinematics(pair_rate, spec),
     )
 
 
@@ -143,24 +150,73 @@ def _forward(transform: str, x):
     return _FORWARD[transform](x)
 
 
-def predict_features(values: dict, rate, spec: ModelSpec):
+def _params_at(values: dict, rate, spec: ModelSpec):
+    base = spec.base_params()
+    changes = {"stroke_rate_spm": rate}
+    for name, v in values.items():
+        field = PARAMETERS[name][1]
+        changes[field] = base.F_peak * v if name == "thrust_scale" else v
+    return replace(base, **changes)
+
+
+def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis | None = None):
     """Simulator prediction of ``spec.features`` for one athlete at one stroke rate.
 
     Parameters
     ----------
     values : dict of parameter name -> natural-scale value (``thrust_scale`` multiplies F_peak)
     rate : stroke rate [strokes/min]
+    basis : the stroke's kinematics basis at this rate (``CohortData.kinematics``), or None
+        to solve the kinematics from the parameters
     """
-    base = spec.base_params()
-    changes = {"stroke_rate_spm": rate}
-    for name, v in values.items():
-        field = PARAMETERS[name][1]
-        changes[field] = base.F_peak * v if name == "thrust_scale" else v
-    q = replace(base, **changes)
-    st = steady_state(q, n_drive=spec.n_drive, n_recovery=spec.n_recovery)
+    q = _params_at(values, rate, spec)
+    kin = None if basis is None else basis.at(q)
+    st = steady_state(q, n_drive=spec.n_drive, n_recovery=spec.n_recovery, kinematics=kin)
     f = stroke_features(simulated_curves(st, q), st.period, st.drive_fraction, n_drive=st.n_drive)
     f["gps_speed"] = st.v_mean
     return jnp.stack([f[name] for name in spec.features])
+
+
+#: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of
+#: their values (see :class:`rowbayes.sim._steady.KinematicsBasis`): drag and thrust level.
+KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale"})
+
+
+def _kinematics_key(spec: ModelSpec) -> tuple:
+    """What a pair's kinematics basis depends on in a spec."""
+    fixed = tuple((ps.name, ps.value) for ps in spec.parameters if ps.level == "fixed")
+    overrides = tuple(sorted((k, repr(v)) for k, v in spec.overrides.items()))
+    return (spec.preset, overrides, spec.n_drive, spec.n_recovery, fixed)
+
+
+def _pair_kinematics(pair_rate: np.ndarray, spec: ModelSpec) -> tuple | None:
+    """(key, kinematics basis of every pair [pair, ...]), or None when the model infers a
+    parameter that changes the kinematics otherwise (e.g. the drive fraction). Solved eagerly,
+    once per data set: the model then never re-solves the pitch (the same strokes; the
+    likelihood's gradient ≈ 1.7× cheaper)."""
+    if any(ps.level != "fixed" and ps.name not in KINEMATICS_FREE for ps in spec.parameters):
+        return None
+    fixed = {ps.name: ps.value for ps in spec.parameters if ps.level == "fixed"}
+    q = _params_at(fixed, float(pair_rate[0]), spec)
+    basis = _pair_basis(q, jnp.asarray(pair_rate), spec.n_drive, spec.n_recovery)
+    return _kinematics_key(spec), basis
+
+
+def _basis_for(data: CohortData, spec: ModelSpec) -> KinematicsBasis | None:
+    if data.kinematics is None or data.kinematics[0] != _kinematics_key(spec):
+        return None
+    if any(ps.level != "fixed" and ps.name not in KINEMATICS_FREE for ps in spec.parameters):
+        return None
+    return data.kinematics[1]
+
+
+@partial(jax.jit, static_argnums=(2, 3))
+def _pair_basis(q, rates, n_drive: int, n_recovery: int) -> KinematicsBasis:
+    def one(rate):
+        p = replace(q, stroke_rate_spm=rate)
+        return kinematics_basis(p, n_drive=n_drive, n_recovery=n_recovery)
+
+    return jax.vmap(one)(rates)
 
 
 def param_values(spec: ModelSpec, n_athletes: int) -> dict:
@@ -218,12 +274,14 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     """
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
-    mu_pair = jax.vmap(lambda vals, r: predict_features(vals, r, spec))(
-        pair_values, jnp.asarray(data.pair_rate)
+    basis = _basis_for(data, spec)
+    mu_pair = jax.vmap(lambda vals, r, b: predict_features(vals, r, spec, b))(
+        pair_values, jnp.asarray(data.pair_rate), basis
     )
     tau = _noise(data, spec)
     if spec.discrepancy is not None:
         mu_pair = mu_pair + _discrepancy(data, spec, tau)[data.pair_athlete]
+    mu_pair = jax.lax.optimization_barrier(mu_pair)
     numpyro.deterministic("mu_pair", mu_pair)
     lik = observation_model(data, spec, mu_pair, tau)
     with (

@@ -19,5 +19,8 @@ from ._params import replace as replace
 from ._presets import PRESET_SOURCES as PRESET_SOURCES
 from ._presets import PRESETS as PRESETS
 from ._presets import preset as preset
+from ._steady import Kinematics as Kinematics
+from ._steady import KinematicsBasis as KinematicsBasis
 from ._steady import Stroke as Stroke
+from ._steady import kinematics_basis as kinematics_basis
 from ._steady import steady_state as steady_state

@@ -17,6 +17,12 @@ needs to iterate towards the periodic orbit:
    nonlinear RK4 in a scan and ``jax.lax.custom_root`` for implicit gradients. It is slower,
    but it does not need v > 0, and it cross-checks the Riccati path in the tests.
 
+Pitch and forcing do not involve drag or the surge: they are the stroke's :class:`Kinematics`.
+The thrust is linear in the peak force, the slide affine in the recovery blend and the periodic
+pitch linear in the slide, so :class:`KinematicsBasis` (two solves, at blend 0 and 1) gives the
+kinematics at any blend and thrust exactly, and a likelihood that varies only α, β, the blend
+and the thrust never re-solves the pitch (``steady_state(..., kinematics=basis.at(p))``).
+
 The products are prefix scans (:func:`_prefix`) of 2×2 matrices held as component tuples
 (:func:`_mm`): on CPU both are several times faster than a parallel-prefix scan of stacked
 matrices, forward and in the gradient.
@@ -36,10 +42,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._dynamics import Model, check_model, drag_augmentation
-from ._forcing import drive_forcing, recovery_forcing
-from ._params import Params
+from ._forcing import drive_forcing, recovery_forcing, thrust_scale
+from ._params import Params, replace
 
-__all__ = ["Stroke", "steady_state"]
+__all__ = ["Stroke", "steady_state", "Kinematics", "KinematicsBasis", "kinematics_basis"]
 
 _NEWTON_TOL = 1e-13  # on |v(T) − v(0)| relative to v(0)
 _NEWTON_MAXITER = 40
@@ -202,7 +208,8 @@ def _prefix(fn, elems, identity):
 
 
 def _periodic_pitch(h, f, p: Params):
-    """Periodic (θ, θ̇) of the discrete RK4 map: node states (N + 1, 2), stage states (N, 4, 2).
+    """Periodic (θ, θ̇) of the discrete RK4 map: node values (θ, θ̇), each (N + 1,), and the
+    four RK4 stage values of each step, 4 × (θ, θ̇) of (N,) arrays.
 
     2×2 matrices and 2-vectors are component tuples of (N,) arrays (see :func:`_mm`).
     """
@@ -264,22 +271,133 @@ def _periodic_pitch(h, f, p: Params):
     y2 = stage(0.5 * h, y, b0)
     y3 = stage(0.5 * h, y2, bm)
     y4 = stage(h, y3, bm)
-    stages = jnp.stack([jnp.stack(st, axis=-1) for st in (y, y2, y3, y4)], axis=1)
-    return jnp.stack([n0, n1], axis=-1), stages
+    return (n0, n1), (y, y2, y3, y4)
 
 
-def _surge_coefficients(h, f, stage_states, p: Params, model: Model):
-    """v̇ = c − d v|v| at each RK4 stage: c = (F − m_crew s̈)/M, d = k_d aug/M, shape (N, 4)."""
-    F = jnp.stack([f[0][:, 0], f[1][:, 0], f[1][:, 0], f[2][:, 0]], axis=1)
-    sdd = jnp.stack([f[0][:, 3], f[1][:, 3], f[1][:, 3], f[2][:, 3]], axis=1)
+class Kinematics(eqx.Module):
+    """The drag-free part of a steady stroke on the simulator's grid: step sizes, forcing and
+    the periodic pitch (which does not depend on speed). Computed by :func:`steady_state` from
+    its Params, or taken from :meth:`KinematicsBasis.at`.
+
+    Attributes
+    ----------
+    N = n_drive + n_recovery steps; "stage times" are each step's start, middle and end.
+
+    h : step sizes [s], (N,).
+    thrust : F [N] at the stage times, 3 × (N,).
+    slide_acc : slide acceleration s̈ [m/s²] at the stage times, 3 × (N,).
+    slide, slide_vel : s [m] and ṡ [m/s] at each step's start, (N,) each.
+    theta, omega : θ [rad] and θ̇ [rad/s] at RK4's four stages of each step, 4 × (N,) each.
+    theta_nodes, omega_nodes : θ and θ̇ at the N + 1 nodes (periodic: the last is the first).
+    """
+
+    h: jax.Array
+    thrust: tuple
+    slide_acc: tuple
+    slide: jax.Array
+    slide_vel: jax.Array
+    theta: tuple
+    omega: tuple
+    theta_nodes: jax.Array
+    omega_nodes: jax.Array
+
+
+def _kinematics(p: Params, n_drive: int, n_recovery: int, model: Model) -> Kinematics:
+    h, f = _grid(p, n_drive, n_recovery)
     if model == "baseline":
-        aug = jnp.ones_like(F)
-        slide = jnp.zeros_like(F)
+        zeros = jnp.zeros_like(h)
+        nodes = (jnp.zeros(h.shape[0] + 1),) * 2
+        stages = ((zeros, zeros),) * 4
     else:
-        aug = drag_augmentation(stage_states[..., 0], stage_states[..., 1], p)
-        slide = p.m_crew * sdd
+        nodes, stages = _periodic_pitch(h, f, p)
+    return Kinematics(
+        h=h,
+        thrust=tuple(fk[:, 0] for fk in f),
+        slide_acc=tuple(fk[:, 3] for fk in f),
+        slide=f[0][:, 1],
+        slide_vel=f[0][:, 2],
+        theta=tuple(st[0] for st in stages),
+        omega=tuple(st[1] for st in stages),
+        theta_nodes=nodes[0],
+        omega_nodes=nodes[1],
+    )
+
+
+class KinematicsBasis(eqx.Module):
+    """Kinematics at every recovery blend and thrust level of one stroke timing, exactly.
+
+    The thrust is linear in the peak force (:func:`~rowbayes.sim.thrust_scale`), the slide
+    affine in the recovery blend, and the periodic pitch (a linear system driven by the slide)
+    affine in the slide, so the kinematics at blend w are ``base + w · delta`` with ``base``
+    solved at w = 0 and ``delta`` the change to w = 1, and the thrust scales with the peak
+    force. Made by :func:`kinematics_basis`; batch it over leading axes like Params.
+    """
+
+    base: Kinematics
+    delta: Kinematics
+    thrust: jax.Array  # thrust_scale [N] of the Params the basis was solved for
+
+    def at(self, p: Params) -> Kinematics:
+        """The kinematics of ``p``, which must differ from the basis' Params only in α, β,
+        k_drag, the recovery blend and the peak force (these are not checked)."""
+        w = p.recovery_blend
+        scale = thrust_scale(p) / self.thrust
+        b, d = self.base, self.delta
+
+        def at_w(x, dx):
+            return x + w * dx
+
+        return Kinematics(
+            h=b.h,
+            thrust=tuple(scale * F for F in b.thrust),
+            slide_acc=tuple(map(at_w, b.slide_acc, d.slide_acc)),
+            slide=at_w(b.slide, d.slide),
+            slide_vel=at_w(b.slide_vel, d.slide_vel),
+            theta=tuple(map(at_w, b.theta, d.theta)),
+            omega=tuple(map(at_w, b.omega, d.omega)),
+            theta_nodes=at_w(b.theta_nodes, d.theta_nodes),
+            omega_nodes=at_w(b.omega_nodes, d.omega_nodes),
+        )
+
+
+def kinematics_basis(
+    p: Params, *, n_drive: int = 32, n_recovery: int = 32, model: Model = "multibody"
+) -> KinematicsBasis:
+    """The :class:`KinematicsBasis` of ``p``'s stroke timing, thrust shape and hull (two
+    pitch solves, at recovery blend 0 and 1). Written for one boat; batch with ``jax.vmap``."""
+    check_model(model)
+    return _basis(p, n_drive, n_recovery, model)
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3))
+def _basis(p: Params, n_drive: int, n_recovery: int, model: Model) -> KinematicsBasis:
+    k0, k1 = (
+        _kinematics(replace(p, recovery_blend=w), n_drive, n_recovery, model) for w in (0.0, 1.0)
+    )
+    delta = jax.tree.map(lambda a, b: b - a, k0, k1)
+    return KinematicsBasis(k0, delta, jnp.asarray(thrust_scale(p)))
+
+
+def _surge_coefficients(kin: Kinematics, p: Params, model: Model):
+    """v̇ = c − d v|v| at each RK4 stage: c = (F − m_crew s̈)/M, d = k_d aug/M, with F, the
+    slide force m_crew s̈ and the drag augmentation: five 4-tuples of (N,) arrays (RK4's
+    stages sit at each step's start, middle, middle and end)."""
+
+    def stages(x):
+        return x[0], x[1], x[1], x[2]
+
+    F = stages(kin.thrust)
+    if model == "baseline":
+        one = jnp.ones_like(kin.h)
+        aug = (one,) * 4
+        slide = (jnp.zeros_like(kin.h),) * 4
+    else:
+        aug = tuple(map(lambda th, om: drag_augmentation(th, om, p), kin.theta, kin.omega))
+        slide = tuple(p.m_crew * a for a in stages(kin.slide_acc))
     M = p.m_total
-    return (F - slide) / M, p.k_drag * aug / M, F, slide, aug
+    c = tuple((f - sl) / M for f, sl in zip(F, slide, strict=True))
+    d = tuple(p.k_drag * a / M for a in aug)
+    return c, d, F, slide, aug
 
 
 def _surge_end(v0, h, c, d):
@@ -351,13 +469,15 @@ def _surge_full(v0, h, c, d, F, slide, aug, p: Params):
 def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
     """Periodic surge orbit from the linearised Riccati system (see module docstring).
 
-    Returns node states (N + 1, 6) = (v, x, E_in, E_drag, E_internal, W_dist) and whether the
-    orbit stayed in v > 0, where v|v| = v² and the linearisation holds.
+    ``c``, ``d``, ``F``, ``slide``, ``aug``: RK4-stage 4-tuples of (N,) arrays
+    (:func:`_surge_coefficients`). Returns the node speeds v (N + 1,), the integrals
+    (x, E_in, E_drag, E_internal, W_dist) at the nodes (N + 1, 5), and whether the orbit
+    stayed in v > 0, where v|v| = v² and the linearisation holds.
     """
     zero, one = jnp.zeros_like(h), jnp.ones_like(h)
 
     def A(j):  # the system matrix [[0, c], [d, 0]] at stage j of every step
-        return (zero, c[:, j], d[:, j], zero)
+        return (zero, c[j], d[j], zero)
 
     def eye_plus(scale, K):  # I + scale K
         return (one + scale * K[0], scale * K[1], scale * K[2], one + scale * K[3])
@@ -390,25 +510,27 @@ def _riccati_orbit(h, c, d, F, slide, aug, p: Params):
 
     pn, qn = _mv(P, v0, 1.0)  # (N + 1,)
     y = (pn[:-1], qn[:-1])
-    stages = [y, _mv(E1, *y), _mv(E2, *y), _mv(E3, *y)]
-    ps = jnp.stack([st[0] for st in stages], axis=1)  # (N, 4)
-    qs = jnp.stack([st[1] for st in stages], axis=1)
-    vs = ps / qs
-    v_nodes = pn / qn
-
+    stages = [y, _mv(E1, *y), _mv(E2, *y), _mv(E3, *y)]  # (p, q) at RK4's stages
+    vs = [ps / qs for ps, qs in stages]
     k = p.k_drag
-    drag_power = k * aug * vs**2 * jnp.abs(vs)
-    integrands = (vs, F * vs, drag_power, -slide * vs, drag_power * (aug - 1.0) / aug)
-    w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
-    steps = jnp.stack([h * jnp.sum(w[None] * x, axis=1) for x in integrands], axis=1)  # (N, 5)
+
+    def integrands(v, f, sl, a):  # rates of (x, E_in, E_drag, E_internal, W_dist) at a stage
+        drag_power = k * a * v**2 * jnp.abs(v)
+        return v, f * v, drag_power, -sl * v, drag_power * (a - 1.0) / a
+
+    rates = [integrands(*x) for x in zip(vs, F, slide, aug, strict=True)]
+    steps = jnp.stack(
+        [h / 6.0 * (r0 + 2.0 * r1 + 2.0 * r2 + r3) for r0, r1, r2, r3 in zip(*rates, strict=True)],
+        axis=1,
+    )  # (N, 5)
     totals = jnp.concatenate([jnp.zeros((1, 5)), jnp.cumsum(steps, axis=0)])
-    valid = (jnp.min(qs) > 0) & (jnp.min(vs) > 0)
-    return jnp.concatenate([v_nodes[:, None], totals], axis=1), valid
+    valid = jnp.all(jnp.array([jnp.min(qs) for _, qs in stages] + [jnp.min(v) for v in vs]) > 0)
+    return pn / qn, totals, valid
 
 
 def _shooting_orbit(h, c, d, F, slide, aug, p: Params):
     """Periodic surge orbit by Newton shooting on the nonlinear RK4 (implicit gradients)."""
-    v_guess = jnp.sqrt(jnp.maximum(jnp.sum(h * c[:, 0]), 1e-12) / jnp.sum(h * d[:, 0]))
+    v_guess = jnp.sqrt(jnp.maximum(jnp.sum(h * c[0]), 1e-12) / jnp.sum(h * d[0]))
     v0 = jax.lax.custom_root(
         lambda v: _surge_end(v, h, c, d) - v,
         v_guess,
@@ -416,7 +538,8 @@ def _shooting_orbit(h, c, d, F, slide, aug, p: Params):
         lambda g, y: y / g(jnp.ones_like(y)),
     )
     ys = _surge_full(v0, h, c, d, F, slide, aug, p)
-    return ys, jnp.abs(ys[-1, 0] - ys[0, 0]) <= 1e-9 * jnp.maximum(jnp.abs(ys[0, 0]), 1.0)
+    converged = jnp.abs(ys[-1, 0] - ys[0, 0]) <= 1e-9 * jnp.maximum(jnp.abs(ys[0, 0]), 1.0)
+    return ys[:, 0], ys[:, 1:], converged
 
 
 _METHODS = {"riccati": _riccati_orbit, "shooting": _shooting_orbit}
@@ -429,6 +552,7 @@ def steady_state(
     n_recovery: int = 32,
     model: Model = "multibody",
     method: str = "riccati",
+    kinematics: Kinematics | None = None,
 ) -> Stroke:
     """The periodic steady-state stroke of ``p``.
 
@@ -445,6 +569,9 @@ def steady_state(
     model : ``"baseline"`` or ``"multibody"``
     method : ``"riccati"`` (default; needs v > 0 throughout, reported in ``Stroke.valid``) or
         ``"shooting"`` (Newton on the nonlinear RK4 map).
+    kinematics : Kinematics, optional
+        ``p``'s forcing and periodic pitch on this grid, precomputed (``KinematicsBasis.at(p)``);
+        by default solved from ``p``. Only the surge is then solved here.
 
     Returns
     -------
@@ -455,38 +582,42 @@ def steady_state(
         raise ValueError(f"method={method!r} must be one of {', '.join(_METHODS)}")
     if n_drive < 4 or n_recovery < 4:
         raise ValueError(f"n_drive={n_drive} and n_recovery={n_recovery} must be at least 4")
-    return _steady_state(p, n_drive, n_recovery, model, method)
+    if kinematics is not None and kinematics.h.shape[-1] != n_drive + n_recovery:
+        raise ValueError(
+            f"kinematics has {kinematics.h.shape[-1]} steps, not n_drive + n_recovery = "
+            f"{n_drive + n_recovery}"
+        )
+    return _steady_state(p, n_drive, n_recovery, model, method, kinematics)
 
 
 @partial(jax.jit, static_argnums=(1, 2, 3, 4))
-def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method: str) -> Stroke:
+def _steady_state(
+    p: Params, n_drive: int, n_recovery: int, model: Model, method: str, kin: Kinematics | None
+) -> Stroke:
     T, d = p.period, p.drive_fraction
-    h, f = _grid(p, n_drive, n_recovery)
-    N = n_drive + n_recovery
-    if model == "baseline":
-        pitch_nodes = jnp.zeros((N + 1, 2))
-        stage_states = jnp.zeros((N, 4, 2))
-    else:
-        pitch_nodes, stage_states = _periodic_pitch(h, f, p)
-    c, dcoef, F, slide, aug = _surge_coefficients(h, f, stage_states, p, model)
-    ys, valid = _METHODS[method](h, c, dcoef, F, slide, aug, p)
-    v_nodes = ys[:, 0]
+    if kin is None:
+        kin = _kinematics(p, n_drive, n_recovery, model)
+    h = kin.h
+    c, dcoef, F, slide, aug = _surge_coefficients(kin, p, model)
+    v_nodes, totals, valid = _METHODS[method](h, c, dcoef, F, slide, aug, p)
 
     # Node values (the first stage of each step is its start node); close the orbit with node 0.
     def close(x):
         return jnp.concatenate([x, x[:1]])
 
-    f0 = f[0]
-    theta = pitch_nodes[:, 0]
-    omega = pitch_nodes[:, 1]
-    s, s_dot, s_ddot, F_n = close(f0[:, 1]), close(f0[:, 2]), close(f0[:, 3]), close(f0[:, 0])
-    aug_n = close(aug[:, 0])
+    theta, omega = kin.theta_nodes, kin.omega_nodes
+    s, s_dot = close(kin.slide), close(kin.slide_vel)
+    s_ddot, F_n = close(kin.slide_acc[0]), close(kin.thrust[0])
+    aug_n = close(aug[0])
     v = v_nodes
     drag = p.k_drag * aug_n * v * jnp.abs(v)
+
     # One-sided limits from before each node (the end stage of the previous step): thrust and
     # slide acceleration may jump at catch and finish, and so may the surge acceleration.
-    f_end = jnp.concatenate([f[2][-1:], f[2]])  # node k <- end of step k - 1 (periodic at 0)
-    F_left, sdd_left = f_end[:, 0], f_end[:, 3]
+    def before(x):  # node k <- end of step k - 1 (periodic at 0)
+        return jnp.concatenate([x[-1:], x])
+
+    F_left, sdd_left = before(kin.thrust[2]), before(kin.slide_acc[2])
     if model == "baseline":
         a = (F_n - drag) / p.m_total
         a_left = (F_left - drag) / p.m_total
@@ -497,7 +628,8 @@ def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method
         omega_dot = (p.k_trim * (s - 0.5 * p.s_max) - p.k_theta * theta - p.c_theta * omega) / p.Iyy
     t = jnp.cumsum(jnp.concatenate([jnp.zeros(1), h]))
     residual = jnp.maximum(
-        jnp.abs(v_nodes[-1] - v_nodes[0]), jnp.max(jnp.abs(pitch_nodes[-1] - pitch_nodes[0]))
+        jnp.abs(v_nodes[-1] - v_nodes[0]),
+        jnp.maximum(jnp.abs(theta[-1] - theta[0]), jnp.abs(omega[-1] - omega[0])),
     )
     return Stroke(
         t=t,
@@ -513,11 +645,11 @@ def _steady_state(p: Params, n_drive: int, n_recovery: int, model: Model, method
         s_ddot=s_ddot,
         F_thrust=F_n,
         F_drag=drag,
-        x=ys[:, 1],
-        E_in=ys[:, 2],
-        E_drag=ys[:, 3],
-        E_internal=ys[:, 4],
-        W_dist=ys[:, 5],
+        x=totals[:, 0],
+        E_in=totals[:, 1],
+        E_drag=totals[:, 2],
+        E_internal=totals[:, 3],
+        W_dist=totals[:, 4],
         period=jnp.asarray(T),
         drive_fraction=jnp.asarray(d),
         residual=residual,
