@@ -284,9 +284,10 @@ def measure_cohort_fit(cfg: Config) -> str:
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     # 4 x 700 draws: at 4 x 500 (target acceptance 0.8) the gate (R-hat <= 1.01) failed in 3 of
     # 3 runs (R-hat 1.010-1.013).
-    # 300 warmup: enough since the blend is on its natural scale (README, Benchmarks).
+    # 400 warmup: at 300, one divergent transition in seed 2 and 20-31 leapfrog steps per
+    # draw; at 400, none, 15-31 steps, and the same wall time (README, Benchmarks).
     quick = cfg.min_time < 1.0
-    draws, warmup = (100, 100) if quick else (700, 300)
+    draws, warmup = (100, 100) if quick else (700, 400)
     seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
     runs = []
     for s in seeds:

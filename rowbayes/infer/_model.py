@@ -178,8 +178,8 @@ def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis
 
 
 #: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of
-#: their values (see :class:`rowbayes.sim._steady.KinematicsBasis`): drag and thrust level.
-KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale"})
+#: their values (see :class:`rowbayes.sim.KinematicsBasis`): drag, blend and thrust level.
+_KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale"})
 
 
 def _kinematics_key(spec: ModelSpec) -> tuple:
@@ -192,9 +192,9 @@ def _kinematics_key(spec: ModelSpec) -> tuple:
 def _pair_kinematics(pair_rate: np.ndarray, spec: ModelSpec) -> tuple | None:
     """(key, kinematics basis of every pair [pair, ...]), or None when the model infers a
     parameter that changes the kinematics otherwise (e.g. the drive fraction). Solved eagerly,
-    once per data set: the model then never re-solves the pitch (the same strokes; the
-    likelihood's gradient ≈ 1.7× cheaper)."""
-    if any(ps.level != "fixed" and ps.name not in KINEMATICS_FREE for ps in spec.parameters):
+    once per data set: the model then never re-solves the pitch (the same strokes; on the
+    seed cohort the potential's gradient is 0.79 → 0.41 ms)."""
+    if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
         return None
     fixed = {ps.name: ps.value for ps in spec.parameters if ps.level == "fixed"}
     q = _params_at(fixed, float(pair_rate[0]), spec)
@@ -205,7 +205,7 @@ def _pair_kinematics(pair_rate: np.ndarray, spec: ModelSpec) -> tuple | None:
 def _basis_for(data: CohortData, spec: ModelSpec) -> KinematicsBasis | None:
     if data.kinematics is None or data.kinematics[0] != _kinematics_key(spec):
         return None
-    if any(ps.level != "fixed" and ps.name not in KINEMATICS_FREE for ps in spec.parameters):
+    if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
         return None
     return data.kinematics[1]
 
@@ -281,6 +281,8 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     tau = _noise(data, spec)
     if spec.discrepancy is not None:
         mu_pair = mu_pair + _discrepancy(data, spec, tau)[data.pair_athlete]
+    # Materialise the pair predictions: without the barrier XLA fuses the features' last
+    # operations into the per-stroke likelihood and recomputes them for every stroke.
     mu_pair = jax.lax.optimization_barrier(mu_pair)
     numpyro.deterministic("mu_pair", mu_pair)
     lik = observation_model(data, spec, mu_pair, tau)

@@ -570,8 +570,9 @@ def steady_state(
     method : ``"riccati"`` (default; needs v > 0 throughout, reported in ``Stroke.valid``) or
         ``"shooting"`` (Newton on the nonlinear RK4 map).
     kinematics : Kinematics, optional
-        ``p``'s forcing and periodic pitch on this grid, precomputed (``KinematicsBasis.at(p)``);
-        by default solved from ``p``. Only the surge is then solved here.
+        ``p``'s forcing and periodic pitch on this grid and for this ``model``, precomputed
+        (``KinematicsBasis.at(p)``); by default solved from ``p``. Only the surge is then
+        solved here.
 
     Returns
     -------
