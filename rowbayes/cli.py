@@ -35,6 +35,9 @@ def _configure_jax(host_devices: int | None = None) -> None:
         except OSError:  # no writable cache folder: compile every time, as without one
             return
         jax.config.update("jax_compilation_cache_dir", cache)
+        # keep the small programs too (JAX's default keeps only those that took >= 1 s to
+        # compile): a fit's prior draws and kinematics are dozens of them, ≈ 3 s in all
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def _compilation_cache_dir() -> str | None:
