@@ -182,30 +182,32 @@ def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis
 _KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale"})
 
 
-def _kinematics_key(spec: ModelSpec) -> tuple:
-    """What a pair's kinematics basis depends on in a spec."""
+def _kinematics_key(spec: ModelSpec) -> tuple | None:
+    """What a pair's kinematics basis depends on in a spec, or None when the spec infers a
+    parameter that changes the kinematics otherwise (e.g. the drive fraction): no basis."""
+    if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
+        return None
     fixed = tuple((ps.name, ps.value) for ps in spec.parameters if ps.level == "fixed")
     overrides = tuple(sorted((k, repr(v)) for k, v in spec.overrides.items()))
     return (spec.preset, overrides, spec.n_drive, spec.n_recovery, fixed)
 
 
 def _pair_kinematics(pair_rate: np.ndarray, spec: ModelSpec) -> tuple | None:
-    """(key, kinematics basis of every pair [pair, ...]), or None when the model infers a
-    parameter that changes the kinematics otherwise (e.g. the drive fraction). Solved eagerly,
-    once per data set: the model then never re-solves the pitch (the same strokes; on the
-    seed cohort the potential's gradient is 0.79 → 0.41 ms)."""
-    if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
+    """(key, kinematics basis of every pair [pair, ...]), or None (see
+    :func:`_kinematics_key`). Solved eagerly, once per data set: the model then never
+    re-solves the pitch (the same strokes, a gradient about half as costly)."""
+    key = _kinematics_key(spec)
+    if key is None:
         return None
     fixed = {ps.name: ps.value for ps in spec.parameters if ps.level == "fixed"}
     q = _params_at(fixed, float(pair_rate[0]), spec)
-    basis = _pair_basis(q, jnp.asarray(pair_rate), spec.n_drive, spec.n_recovery)
-    return _kinematics_key(spec), basis
+    return key, _pair_basis(q, jnp.asarray(pair_rate), spec.n_drive, spec.n_recovery)
 
 
 def _basis_for(data: CohortData, spec: ModelSpec) -> KinematicsBasis | None:
-    if data.kinematics is None or data.kinematics[0] != _kinematics_key(spec):
-        return None
-    if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
+    """The data's kinematics basis if it was solved for this spec's kinematics, else None."""
+    key = _kinematics_key(spec)
+    if key is None or data.kinematics is None or data.kinematics[0] != key:
         return None
     return data.kinematics[1]
 

@@ -335,13 +335,13 @@ class KinematicsBasis(eqx.Module):
 
     base: Kinematics
     delta: Kinematics
-    thrust: jax.Array  # thrust_scale [N] of the Params the basis was solved for
+    peak_force: jax.Array  # thrust_scale(p) [N] of the Params the basis was solved for
 
     def at(self, p: Params) -> Kinematics:
         """The kinematics of ``p``, which must differ from the basis' Params only in α, β,
         k_drag, the recovery blend and the peak force (these are not checked)."""
         w = p.recovery_blend
-        scale = thrust_scale(p) / self.thrust
+        scale = thrust_scale(p) / self.peak_force
         b, d = self.base, self.delta
 
         def at_w(x, dx):
