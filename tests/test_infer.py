@@ -20,6 +20,7 @@ from rowbayes.infer import (
     prior_predictive,
     save_datatree,
 )
+from rowbayes.infer._fit import tree_stats
 from rowbayes.infer._model import _forward, _inverse
 
 MODELS = Path(__file__).parents[1] / "models"
@@ -210,6 +211,37 @@ def test_posterior_file_round_trip(recovery, tmp_path):
     assert dt.attrs["model_name"] == "seed_hull_imu" and "gate_passed" in dt.attrs
     assert "rowbayes_version" in dt.attrs and "config" in dt.attrs
     np.testing.assert_allclose(post["alpha"].values, fit.tree["posterior"]["alpha"].values)
+
+
+def test_tree_depth_counts_doublings_as_numpyro_does():
+    """A depth-d tree has 2^(d-1) ... 2^d - 1 leapfrog steps (NumPyro's max_tree_depth=5 stops
+    at 31); ArviZ's NumPyro converter counts the same depths."""
+    steps = np.array([1, 2, 3, 4, 7, 8, 15, 16, 31, 255])
+    got = tree_stats(steps, max_depth=5)
+    np.testing.assert_array_equal(got["tree_depth"], [1, 2, 2, 3, 3, 4, 4, 5, 5, 8])
+    np.testing.assert_array_equal(got["reached_max_tree_depth"], steps >= 16)
+    np.testing.assert_array_equal(got["n_steps"], steps)
+
+
+def test_gate_notes_trees_that_reached_the_maximum_depth(recovery):
+    """The file records which transitions reached the sampling trees' maximum depth, and the
+    gate counts them in a note (an efficiency warning, not a failure)."""
+    import xarray as xr
+
+    from rowbayes.infer import check_convergence
+
+    _, _, _, fit = recovery
+    stats = fit.tree["sample_stats"].to_dataset()
+    depth = stats["tree_depth"].values
+    np.testing.assert_array_equal(stats["reached_max_tree_depth"].values, depth >= 8)
+    # the same tree with every transition marked as capped: the note counts them all
+    capped = fit.tree.copy()
+    capped["sample_stats"] = stats.assign(
+        reached_max_tree_depth=xr.ones_like(stats["reached_max_tree_depth"])
+    )
+    gate = check_convergence(capped, ["alpha"])
+    assert gate.n_max_treedepth == depth.size
+    assert any("maximum tree depth" in n for n in gate.notes)
 
 
 def test_seed_style_cohort_fits_without_divergences():

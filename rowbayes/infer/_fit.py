@@ -69,6 +69,18 @@ def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, c
     return ppc.reshape(shape), ll.reshape(shape)
 
 
+def tree_stats(num_steps: np.ndarray, max_depth: int) -> dict[str, np.ndarray]:
+    """``n_steps``, ``tree_depth`` and ``reached_max_tree_depth`` from NUTS's leapfrog steps.
+
+    A tree of depth d has between 2^(d-1) and 2^d - 1 leapfrog steps (depth 5: 16-31), so
+    d = floor(log2(n)) + 1, as ArviZ's NumPyro converter counts it; a transition reached the
+    maximum depth when d >= ``max_depth``.
+    """
+    n = np.asarray(num_steps)
+    depth = np.floor(np.log2(np.maximum(n, 1))).astype(int) + 1
+    return {"n_steps": n, "tree_depth": depth, "reached_max_tree_depth": depth >= max_depth}
+
+
 def fit_nuts(
     data: CohortData,
     spec: ModelSpec,
@@ -125,11 +137,11 @@ def fit_nuts(
     flat = mcmc.get_samples()
     samples = _group(flat, chains)
     extra = mcmc.get_extra_fields(group_by_chain=True)
+    sampling_depth = max_tree_depth[1] if isinstance(max_tree_depth, tuple) else max_tree_depth
     stats = {
         "diverging": np.asarray(extra["diverging"]),
         "energy": np.asarray(extra["energy"]),
-        "n_steps": np.asarray(extra["num_steps"]),
-        "tree_depth": np.floor(np.log2(np.maximum(np.asarray(extra["num_steps"]), 1))).astype(int),
+        **tree_stats(np.asarray(extra["num_steps"]), sampling_depth),
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
     return FitResult(samples, stats, ppc, ll, "nuts", mcmc)

@@ -4,7 +4,8 @@ Layout (ArviZ 1.x conventions, so every ``arviz_stats`` / ``arviz_plots`` functi
 
 * ``posterior``: every sampled / deterministic site, dims ``(chain, draw, ...)``; per-athlete
   variables carry the ``athlete`` dimension with the athlete ids as coordinate values.
-* ``sample_stats`` (MCMC): ``diverging``, ``energy``, ``n_steps``, ``tree_depth``, ...
+* ``sample_stats`` (MCMC): ``diverging``, ``energy``, ``n_steps``, ``tree_depth``,
+  ``reached_max_tree_depth``, ...
 * ``observed_data``: the observations ``[stroke, feature]`` with NaN in masked cells, and the
   non-index coordinate ``stroke_athlete`` (the athlete id of each stroke).
 * ``posterior_predictive``: replicated observations ``[chain, draw, stroke, feature]``.
