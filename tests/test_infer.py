@@ -9,9 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
+import xarray as xr
 
 from rowbayes.cli import main
 from rowbayes.infer import (
+    check_convergence,
     cohort_data,
     fit_table,
     load_datatree,
@@ -226,10 +228,6 @@ def test_tree_depth_counts_doublings_as_numpyro_does():
 def test_gate_notes_trees_that_reached_the_maximum_depth(recovery):
     """The file records which transitions reached the sampling trees' maximum depth, and the
     gate counts them in a note (an efficiency warning, not a failure)."""
-    import xarray as xr
-
-    from rowbayes.infer import check_convergence
-
     _, _, _, fit = recovery
     stats = fit.tree["sample_stats"].to_dataset()
     depth = stats["tree_depth"].values
