@@ -15,6 +15,7 @@ from rowbayes.cli import main
 from rowbayes.infer import (
     check_convergence,
     cohort_data,
+    fit_nuts,
     fit_table,
     load_datatree,
     load_model_spec,
@@ -231,7 +232,8 @@ def test_gate_notes_trees_that_reached_the_maximum_depth(recovery):
     _, _, _, fit = recovery
     stats = fit.tree["sample_stats"].to_dataset()
     depth = stats["tree_depth"].values
-    np.testing.assert_array_equal(stats["reached_max_tree_depth"].values, depth >= 8)
+    sampling_depth = fit_nuts.__kwdefaults__["max_tree_depth"][1]  # (warmup, sampling)
+    np.testing.assert_array_equal(stats["reached_max_tree_depth"].values, depth >= sampling_depth)
     # the same tree with every transition marked as capped: the note counts them all
     capped = fit.tree.copy()
     capped["sample_stats"] = stats.assign(
@@ -284,6 +286,10 @@ def test_map_is_the_seeds_least_squares_per_athlete():
     prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in spec.inferred])
     i_alpha = est.names.index("alpha")
     assert np.all(sd[:, i_alpha] > prior_sd[i_alpha])  # α: not identifiable from these
+    # the pairs' precomputed kinematics are the same strokes as solving them in every residual
+    assert data.kinematics is not None
+    _, est_solved = fit_sysid(dataclasses.replace(data, kinematics=None), spec, bootstrap=3)
+    np.testing.assert_allclose(est_solved.estimate, est.estimate, rtol=0, atol=1e-9)
     fit = fit_table(tab, spec, method="map", seed=0, progress=False)
     assert fit.tree.attrs["method"] == "map" and not fit.gate.checked
 

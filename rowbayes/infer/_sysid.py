@@ -19,7 +19,7 @@ from scipy.stats import qmc
 
 from ._config import ModelSpec
 from ._fit import FitResult
-from ._model import CohortData, _inverse, predict_features
+from ._model import CohortData, _basis_for, _inverse, predict_features
 
 __all__ = ["SysIdEstimate", "fit_sysid"]
 
@@ -83,9 +83,11 @@ def fit_sysid(
         vals = {n: _inverse(t, u[i]) for i, (n, t) in enumerate(zip(names, transforms))}
         return vals | {k: jnp.asarray(v) for k, v in fixed.items()}
 
+    basis = _basis_for(data, spec)  # each pair's kinematics, solved once (as the model does)
+
     @jax.jit
-    def residual(u, obs, mask, stroke_pair, rates, weight):
-        mu = jax.vmap(lambda r: predict_features(natural(u), r, spec))(rates)
+    def residual(u, obs, mask, stroke_pair, rates, kin, weight):
+        mu = jax.vmap(lambda r, b: predict_features(natural(u), r, spec, b))(rates, kin)
         r = jnp.where(mask, (obs - mu[stroke_pair]) / scale[None, :], 0.0)
         r = r * jnp.sqrt(weight)[:, None]
         return r.ravel()
@@ -94,7 +96,7 @@ def fit_sysid(
     cost_many = jax.jit(
         jax.vmap(
             lambda u, *a: 0.5 * jnp.sum(residual(u, *a) ** 2),
-            in_axes=(0, None, None, None, None, None),
+            in_axes=(0, None, None, None, None, None, None),
         )
     )
 
@@ -116,9 +118,10 @@ def fit_sysid(
         mask[:n_s] = data.mask[r_idx]
         local = {k: i for i, k in enumerate(p_idx)}
         pad[:n_s] = [local[k] for k in data.stroke_pair[r_idx]]
-        rates = np.full(k_max, data.pair_rate[p_idx[0]])
-        rates[: len(p_idx)] = data.pair_rate[p_idx]
-        args = [jnp.asarray(x) for x in (obs, mask, pad, rates)]
+        pair = np.full(k_max, p_idx[0])  # the athlete's pairs, padded with its first
+        pair[: len(p_idx)] = p_idx
+        kin = None if basis is None else jax.tree.map(lambda x, i=pair: x[i], basis)
+        args = [*(jnp.asarray(x) for x in (obs, mask, pad, data.pair_rate[pair])), kin]
         ones = jnp.ones(s_max)
 
         c = np.asarray(cost_many(jnp.asarray(lhs), *args, ones))
