@@ -503,9 +503,9 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument(
         "--target-accept",
         type=_open_unit_interval,
-        default=0.9,
+        default=0.8,
         metavar="P",
-        help="NUTS target acceptance probability (default 0.9); raise it (0.95, 0.99) when "
+        help="NUTS target acceptance probability (default 0.8); raise it (0.9, 0.95) when "
         "the gate reports divergent transitions",
     )
     fp.add_argument(

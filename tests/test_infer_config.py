@@ -156,7 +156,8 @@ def test_prior_predictive_has_the_model_shapes():
 
 def test_centred_and_non_centred_are_the_same_prior():
     """``centered`` changes the sampler's coordinates, not the model: both give the same prior
-    distribution of the per-athlete values (two-sample KS on 2000 draws each, p > 0.001)."""
+    distribution of the per-athlete values (two-sample KS on 2000 draws each, p > 0.001), and
+    the population spreads are HalfNormal(scale prior) in both (one-sample KS)."""
     from scipy import stats
 
     spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
@@ -175,6 +176,14 @@ def test_centred_and_non_centred_are_the_same_prior():
     for name in ("alpha", "recovery_blend", "thrust_scale"):
         x, y = np.asarray(a[name])[:, 0], np.asarray(b[name])[:, 0]
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
+    # non-centred, the spread is sampled as w with σ = σ₀ softplus(w): still HalfNormal
+    assert "alpha_scale_w" in a and "recovery_blend_scale_w" in b
+    for draws in (a, b):
+        for p in spec.parameters:
+            if p.level == "athlete":
+                halfnormal = stats.halfnorm(scale=p.scale_prior).cdf
+                x = np.asarray(draws[f"{p.name}_scale"])
+                assert stats.kstest(x, halfnormal).pvalue > 1e-3, p.name
 
 
 def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
@@ -202,17 +211,21 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
     # latent sites only, each with its map to the unconstrained space
     assert set(prior.transforms) == {
-        "alpha_loc", "alpha_scale", "alpha_z", "recovery_blend_loc", "recovery_blend_scale",
+        "alpha_loc", "alpha_scale_w", "alpha_z", "recovery_blend_loc", "recovery_blend_scale",
         "recovery_blend_u", "thrust_scale_loc", "thrust_scale_scale", "thrust_scale_u", "noise",
     }  # fmt: skip
     init = prior.initial_params(chains=3)
     assert init["alpha_z"].shape == (3, 2) and init["noise"].shape == (3, len(spec.features))
-    scale = prior.values["alpha_scale"]
+    scale = prior.values["recovery_blend_scale"]
     for c in range(3):  # positive site: log of the block's median
         np.testing.assert_allclose(
-            init["alpha_scale"][c], np.log(np.median(scale[15 * c : 15 * (c + 1)])), rtol=1e-12
+            init["recovery_blend_scale"][c],
+            np.log(np.median(scale[15 * c : 15 * (c + 1)])),
+            rtol=1e-12,
         )
-    assert len(set(init["alpha_scale"].tolist())) == 3  # each chain its own start
+    assert len(set(init["recovery_blend_scale"].tolist())) == 3  # each chain its own start
+    w = prior.values["alpha_scale_w"]  # a real site: its own median
+    np.testing.assert_allclose(init["alpha_scale_w"][1], np.median(w[15:30]), rtol=1e-12)
     small = prior_draws(jax.random.key(3), data, spec, 20)
     block = np.r_[15:20, 0:10]  # the second chain's block wraps around the 20 draws
     np.testing.assert_allclose(

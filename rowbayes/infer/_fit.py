@@ -9,8 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
+from jax.flatten_util import ravel_pytree
 from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_median
 from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
+from numpyro.infer.util import constrain_fn, potential_energy
 
 from ._config import ModelSpec
 from ._model import CohortData, observation_model, prior_draws, rowing_model
@@ -89,7 +91,7 @@ def fit_nuts(
     draws: int = 1000,
     warmup: int = 1000,
     seed: int = 0,
-    target_accept: float = 0.9,
+    target_accept: float = 0.8,
     max_tree_depth: int | tuple[int, int] = (5, 8),
     init_params: dict | None = None,
     progress: bool = True,
@@ -108,15 +110,27 @@ def fit_nuts(
     by default each chain starts at the median of 15 prior draws (NumPyro's
     ``init_to_median``, computed here without the simulator, so the compiled sampler holds
     one copy of the model's gradient fewer).
+
+    NUTS moves one flat vector of the unconstrained sites (its leapfrog, U-turn and
+    adaptation code then compiles once, not once per site: the sampler's XLA compilation on
+    the seed cohort went from 10.9 to 7.0 s) and the deterministic sites (natural-scale
+    parameters, ``mu_pair``) are computed for all draws after sampling.
     """
     key = jax.random.key(seed)
     k_run, k_ppc, k_init = jax.random.split(key, 3)
     if init_params is None:
         init_params = prior_draws(k_init, data, spec, 15 * chains).initial_params(chains)
-    if chains == 1:
-        init_params = {k: v[0] for k, v in init_params.items()}
-    # (no init_strategy: with init_params given, NumPyro's search for a valid start is unused)
-    kernel = NUTS(rowing_model, target_accept_prob=target_accept, max_tree_depth=max_tree_depth)
+    model_args, model_kwargs = (data, spec), {"obs": data.obs_filled()}
+    init_params = {k: jnp.asarray(v) for k, v in init_params.items()}
+    _, unravel = ravel_pytree({k: v[0] for k, v in init_params.items()})
+    start = jax.vmap(lambda p: ravel_pytree(p)[0])(init_params)  # [chain, dim]
+
+    def potential(x):
+        return potential_energy(rowing_model, model_args, model_kwargs, unravel(x))
+
+    kernel = NUTS(
+        potential_fn=potential, target_accept_prob=target_accept, max_tree_depth=max_tree_depth
+    )
     method = "parallel" if jax.local_device_count() >= chains else "vectorized"
     mcmc = MCMC(
         kernel,
@@ -128,13 +142,11 @@ def fit_nuts(
     )
     mcmc.run(
         k_run,
-        data,
-        spec,
-        obs=data.obs_filled(),
-        init_params=init_params,
+        init_params=start[0] if chains == 1 else start,
         extra_fields=("num_steps", "energy", "diverging"),
     )
-    flat = mcmc.get_samples()
+    # (on one device: the draws come back sharded over the chains' devices)
+    flat = _constrained(np.asarray(mcmc.get_samples()), unravel, model_args, model_kwargs)
     samples = _group(flat, chains)
     extra = mcmc.get_extra_fields(group_by_chain=True)
     sampling_depth = max_tree_depth[1] if isinstance(max_tree_depth, tuple) else max_tree_depth
@@ -145,6 +157,17 @@ def fit_nuts(
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
     return FitResult(samples, stats, ppc, ll, "nuts", mcmc)
+
+
+def _constrained(z, unravel, model_args, model_kwargs) -> dict:
+    """Every site's value (latent sites constrained, deterministic ones computed) for each
+    flat unconstrained draw [draw, dim]: one batched model run after sampling, not one per
+    iteration inside the sampler's compiled loop."""
+
+    def one(x):
+        return constrain_fn(rowing_model, model_args, model_kwargs, unravel(x), True)
+
+    return jax.jit(jax.vmap(one))(z)
 
 
 def fit_svi(

@@ -16,6 +16,7 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 import pandas as pd
+from numpyro.distributions.transforms import AffineTransform, SoftplusTransform
 
 from .._errors import InputError
 from ..features import simulated_curves, stroke_features
@@ -233,7 +234,7 @@ def param_values(spec: ModelSpec, n_athletes: int) -> dict:
             out[ps.name] = jnp.broadcast_to(v, (n_athletes,))
         else:
             loc = numpyro.sample(f"{ps.name}_loc", dist.Normal(ps.loc.loc, ps.loc.scale))
-            scale = numpyro.sample(f"{ps.name}_scale", dist.HalfNormal(ps.scale_prior))
+            scale = _population_scale(ps)
             with numpyro.plate("athlete", n_athletes):
                 if ps.centered:
                     u = numpyro.sample(f"{ps.name}_u", dist.Normal(loc, scale))
@@ -241,6 +242,27 @@ def param_values(spec: ModelSpec, n_athletes: int) -> dict:
                     u = loc + scale * numpyro.sample(f"{ps.name}_z", dist.Normal(0.0, 1.0))
             out[ps.name] = numpyro.deterministic(ps.name, _inverse(ps.transform, u))
     return out
+
+
+def _population_scale(ps):
+    """Sample the between-athlete spread σ ~ HalfNormal(scale_prior) (inside a model).
+
+    Centred, σ is sampled as log σ (NumPyro's default for a positive site). Non-centred, the
+    athletes' transformed values are loc + σ z, and the likelihood's curvature along log σ
+    grows as σ²: between posterior draws of α's spread on the seed cohort it ranged from ≈ 0
+    to 47 (in units of the inverse posterior variance), and NUTS's step had to suit the
+    steepest draw. There σ is sampled as ``{name}_scale_w`` with
+    σ = σ₀ softplus(w), σ₀ = scale_prior / 10: like log σ below σ₀, linear above it, where
+    the curvature along w stays nearly constant. The same prior, exactly (its density
+    carries the transform's Jacobian); only the coordinate NUTS moves in changes.
+    """
+    prior = dist.HalfNormal(ps.scale_prior)
+    if ps.centered:
+        return numpyro.sample(f"{ps.name}_scale", prior)
+    s0 = 0.1 * ps.scale_prior
+    to_w = [AffineTransform(0.0, 1.0 / s0), SoftplusTransform().inv]
+    w = numpyro.sample(f"{ps.name}_scale_w", dist.TransformedDistribution(prior, to_w))
+    return numpyro.deterministic(f"{ps.name}_scale", s0 * jax.nn.softplus(w))
 
 
 def population_sd(tree, spec: ModelSpec, seed: int = 0) -> dict[str, float]:

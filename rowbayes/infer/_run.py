@@ -66,7 +66,7 @@ def fit_table(
     draws: int = 1000,
     warmup: int = 1000,
     seed: int = 0,
-    target_accept: float = 0.9,
+    target_accept: float = 0.8,
     progress: bool = True,
     source: str = "features table",
     holdout_every: int = 0,
