@@ -6,6 +6,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import numpyro.distributions as dist
 import pandas as pd
 import pytest
 
@@ -192,7 +193,7 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
     the median of its own block of 15 draws, mapped to the unconstrained space."""
     from scipy import stats
 
-    from rowbayes.infer._model import prior_draws
+    from rowbayes.infer._model import _from_standard_normal, prior_draws
 
     spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
     tab = pd.DataFrame({"athlete_id": ["a", "b"], "stroke_rate_spm": [30.0, 31.0]})
@@ -224,6 +225,8 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
             rtol=1e-12,
         )
     assert len(set(init["recovery_blend_scale"].tolist())) == 3  # each chain its own start
+    with pytest.raises(TypeError, match="Gamma"):  # draws are built from normals only
+        _from_standard_normal(dist.Gamma(2.0), np.zeros(3))
     w = prior.values["alpha_scale_w"]  # a real site: its own median
     np.testing.assert_allclose(init["alpha_scale_w"][1], np.median(w[15:30]), rtol=1e-12)
     small = prior_draws(jax.random.key(3), data, spec, 20)

@@ -381,23 +381,61 @@ def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
 
 def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraws:
     """``draws`` draws of the parameters (latent sites and natural-scale values) from the
-    model's prior; no simulator calls."""
+    model's prior; no simulator calls.
+
+    Each latent site's draws are its distribution applied to standard normal variates from
+    NumPy (:func:`_from_standard_normal`); the model's arithmetic on them runs vectorized
+    over the draws. JAX's own samplers would compile a random-number program per site shape
+    (≈ 2 s of a cohort fit's 27 s); the draws are the same distribution (a test checks them
+    against the prior predictive).
+    """
     from numpyro.distributions.transforms import biject_to
-    from numpyro.handlers import seed, trace
+    from numpyro.handlers import seed, substitute, trace
 
-    supports = {}  # filled while vmap traces `one` (supports are static)
+    def latent_sites(tr):
+        return {n: s for n, s in tr.items() if s["type"] == "sample" and not s["is_observed"]}
 
-    def one(k):
+    def site_shapes(k):
         with trace() as tr, seed(rng_seed=k):
             _latent_prior(data, spec)
-        for n, s in tr.items():
-            if s["type"] == "sample" and not s["is_observed"]:
-                supports[n] = s["fn"].support
+        return {n: s["value"] for n, s in latent_sites(tr).items()}
+
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
+    shapes = jax.eval_shape(site_shapes, key)  # abstract: nothing drawn or compiled
+    eps = {n: rng.standard_normal((draws, *v.shape)) for n, v in shapes.items()}
+    supports = {}  # filled while vmap traces `one` (supports are static)
+
+    def one(e):
+        def value(msg):
+            if msg["type"] == "sample" and not msg["is_observed"]:
+                supports[msg["name"]] = msg["fn"].support
+                return _from_standard_normal(msg["fn"], e[msg["name"]])
+            return None
+
+        with trace() as tr, substitute(substitute_fn=value):
+            _latent_prior(data, spec)
         return {n: s["value"] for n, s in tr.items() if s["type"] in ("sample", "deterministic")}
 
-    values = {k: np.asarray(v) for k, v in jax.vmap(one)(jax.random.split(key, draws)).items()}
+    values = {k: np.asarray(v) for k, v in jax.vmap(one)(eps).items()}
     transforms = {n: biject_to(support).inv for n, support in supports.items()}
     return PriorDraws(values, transforms)
+
+
+def _from_standard_normal(fn, eps):
+    """A draw of ``fn`` made from standard normal variates ``eps`` of its shape. The model's
+    latent sites are normals, half-normals and transforms of them."""
+    if isinstance(fn, dist.ExpandedDistribution):  # a site inside a plate
+        return _from_standard_normal(fn.base_dist, eps)
+    if isinstance(fn, dist.Normal):
+        return fn.loc + fn.scale * eps
+    if isinstance(fn, dist.HalfNormal):
+        return fn.scale * jnp.abs(eps)
+    if isinstance(fn, dist.TransformedDistribution):
+        x = _from_standard_normal(fn.base_dist, eps)
+        for t in fn.transforms:
+            x = t(x)
+        return x
+    raise TypeError(f"prior_draws: no standard-normal construction for {type(fn).__name__}")
 
 
 def observation_model(data: CohortData, spec: ModelSpec, mu_pair, tau):

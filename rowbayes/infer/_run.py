@@ -115,7 +115,7 @@ def fit_table(
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
     keep = set(parameter_names(spec)) | {
-        k for k in res.samples if k.endswith(("_z", "_u")) or k == "noise"
+        k for k in res.samples if k.endswith(("_z", "_u", "_scale_w")) or k == "noise"
     }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(
