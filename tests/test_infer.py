@@ -394,6 +394,11 @@ def test_discrepancy_offsets_each_athletes_prediction_by_rho_sigma_z(tmp_path):
     assert post["discrepancy"].dims == ("chain", "draw", "feature")
     assert post["discrepancy_z"].dims == ("chain", "draw", "athlete", "feature")
     assert prior["discrepancy"].dims == ("chain", "draw", "feature")
+    # ρ's sampler coordinate (σ₀ softplus(w), as α's spread), kept with its prior
+    np.testing.assert_allclose(
+        post["discrepancy"].values, 0.05 * np.logaddexp(0.0, post["discrepancy_w"].values)
+    )
+    assert prior["discrepancy_w"].dims == ("chain", "draw", "feature")
     assert np.all(post["discrepancy"].values > 0)
     rows = fit.summary[fit.summary.parameter == "discrepancy"]
     assert list(rows.element) == list(spec.features) and rows.prior_sd.gt(0).all()

@@ -245,24 +245,28 @@ def param_values(spec: ModelSpec, n_athletes: int) -> dict:
 
 
 def _population_scale(ps):
-    """Sample the between-athlete spread σ ~ HalfNormal(scale_prior) (inside a model).
+    """Sample the between-athlete spread σ ~ HalfNormal(scale_prior) of ``ps`` (inside a
+    model): as log σ if its athletes are centred, else on :func:`_spread`'s coordinate."""
+    if ps.centered:
+        return numpyro.sample(f"{ps.name}_scale", dist.HalfNormal(ps.scale_prior))
+    return _spread(f"{ps.name}_scale", ps.scale_prior)
 
-    Centred, σ is sampled as log σ (NumPyro's default for a positive site). Non-centred, the
-    athletes' transformed values are loc + σ z, and the likelihood's curvature along log σ
-    grows as σ²: between posterior draws of α's spread on the seed cohort it ranged from ≈ 0
-    to 47 (in units of the inverse posterior variance), and NUTS's step had to suit the
-    steepest draw. There σ is sampled as ``{name}_scale_w`` with
-    σ = σ₀ softplus(w), σ₀ = scale_prior / 10: like log σ below σ₀, linear above it, where
+
+def _spread(name: str, prior_sd: float):
+    """Sample the spread σ ~ HalfNormal(prior_sd) of non-centred effects (loc + σ z) as
+    ``{name}_w`` with σ = σ₀ softplus(w), σ₀ = prior_sd / 10, and record σ as ``name``.
+
+    On log σ (NumPyro's default for a positive site) the likelihood's curvature grows as σ²,
+    since σ moves every effect at once: between posterior draws of α's spread on the seed
+    cohort it ranged from ≈ 0 to 47 (in units of the inverse posterior variance), and NUTS's
+    step had to suit the steepest draw. w is like log σ below σ₀ and linear above it, where
     the curvature along w stays nearly constant. The same prior, exactly (its density
     carries the transform's Jacobian); only the coordinate NUTS moves in changes.
     """
-    prior = dist.HalfNormal(ps.scale_prior)
-    if ps.centered:
-        return numpyro.sample(f"{ps.name}_scale", prior)
-    s0 = 0.1 * ps.scale_prior
+    s0 = 0.1 * prior_sd
     to_w = [AffineTransform(0.0, 1.0 / s0), SoftplusTransform().inv]
-    w = numpyro.sample(f"{ps.name}_scale_w", dist.TransformedDistribution(prior, to_w))
-    return numpyro.deterministic(f"{ps.name}_scale", s0 * jax.nn.softplus(w))
+    w = numpyro.sample(f"{name}_w", dist.TransformedDistribution(dist.HalfNormal(prior_sd), to_w))
+    return numpyro.deterministic(name, s0 * jax.nn.softplus(w))
 
 
 def population_sd(tree, spec: ModelSpec, seed: int = 0) -> dict[str, float]:
@@ -336,7 +340,7 @@ def _discrepancy(data: CohortData, spec: ModelSpec, tau):
     stroke-noise sds times z ~ N(0, 1). Non-centred: the offsets (ρ ≈ 0.1–0.2 on the seed
     cohort) are small next to what an athlete's ~20 strokes pin down (≈ 0.23 sd)."""
     with numpyro.plate("feature", len(data.features)):
-        rho = numpyro.sample("discrepancy", dist.HalfNormal(spec.discrepancy))
+        rho = _spread("discrepancy", spec.discrepancy)
     with (
         numpyro.plate("athlete_offset", data.n_athletes, dim=-2),  # "athlete" is dim -1
         numpyro.plate("feature", len(data.features), dim=-1),

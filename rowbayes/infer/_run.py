@@ -48,6 +48,7 @@ def _dims(spec: ModelSpec) -> dict:
         "noise": ["feature"],
         "mu_pair": ["pair", "feature"],
         "discrepancy": ["feature"],
+        "discrepancy_w": ["feature"],
         "discrepancy_z": ["athlete", "feature"],
     }
     for p in spec.parameters:
@@ -115,7 +116,7 @@ def fit_table(
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
     keep = set(parameter_names(spec)) | {
-        k for k in res.samples if k.endswith(("_z", "_u", "_scale_w")) or k == "noise"
+        k for k in res.samples if k.endswith(("_z", "_u", "_w")) or k == "noise"
     }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(
