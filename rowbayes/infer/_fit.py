@@ -113,7 +113,7 @@ def fit_nuts(
 
     NUTS moves one flat vector of the unconstrained sites (its leapfrog, U-turn and
     adaptation code then compiles once, not once per site: the sampler's XLA compilation on
-    the seed cohort went from 10.9 to 7.0 s) and the deterministic sites (natural-scale
+    the seed cohort went from 10.9 to 6.5 s) and the deterministic sites (natural-scale
     parameters, ``mu_pair``) are computed for all draws after sampling.
     """
     key = jax.random.key(seed)
@@ -161,13 +161,22 @@ def fit_nuts(
 
 def _constrained(z, unravel, model_args, model_kwargs) -> dict:
     """Every site's value (latent sites constrained, deterministic ones computed) for each
-    flat unconstrained draw [draw, dim]: one batched model run after sampling, not one per
-    iteration inside the sampler's compiled loop."""
+    flat unconstrained draw [draw, dim]: one compiled model run after sampling, not one per
+    iteration inside the sampler's loop; vectorized over 256 draws at a time, so memory stays
+    bounded for long runs of large cohorts."""
 
     def one(x):
         return constrain_fn(rowing_model, model_args, model_kwargs, unravel(x), True)
 
-    return jax.jit(jax.vmap(one))(z)
+    n, batch = len(z), min(256, len(z))
+    padded = np.concatenate([z, np.repeat(z[-1:], -n % batch, axis=0)])  # whole batches:
+    blocks = padded.reshape(-1, batch, z.shape[-1])  # one copy of the model in the program
+
+    @jax.jit
+    def run(blocks):
+        return jax.lax.map(jax.vmap(one), blocks)
+
+    return jax.tree.map(lambda v: v.reshape(-1, *v.shape[2:])[:n], run(blocks))
 
 
 def fit_svi(

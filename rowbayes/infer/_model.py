@@ -389,9 +389,9 @@ def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraw
 
     Each latent site's draws are its distribution applied to standard normal variates from
     NumPy (:func:`_from_standard_normal`); the model's arithmetic on them runs vectorized
-    over the draws. JAX's own samplers would compile a random-number program per site shape
-    (≈ 2 s of a cohort fit's 27 s); the draws are the same distribution (a test checks them
-    against the prior predictive).
+    over the draws. JAX's own samplers compile a random-number program per site shape (on
+    the seed cohort 2.1 s, against 0.6 s for these); the draws are the same distribution (a
+    test checks them against the prior predictive).
     """
     from numpyro.distributions.transforms import biject_to
     from numpyro.handlers import seed, substitute, trace
