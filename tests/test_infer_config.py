@@ -11,7 +11,13 @@ import pandas as pd
 import pytest
 
 from rowbayes._errors import InputError
-from rowbayes.infer import cohort_data, load_model_spec, parse_model_spec, prior_predictive
+from rowbayes.infer import (
+    cohort_data,
+    load_model_spec,
+    parse_model_spec,
+    prior_predictive,
+    rowing_model,
+)
 
 MODELS = sorted((Path(__file__).parents[1] / "models").glob("*.toml"))
 
@@ -177,8 +183,17 @@ def test_centred_and_non_centred_are_the_same_prior():
     for name in ("alpha", "recovery_blend", "thrust_scale"):
         x, y = np.asarray(a[name])[:, 0], np.asarray(b[name])[:, 0]
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
-    # non-centred, the spread is sampled as w with σ = σ₀ softplus(w): still HalfNormal
+    # non-centred, the spread is sampled as w with σ = σ₀ softplus(w): still HalfNormal,
+    # its density in w that of σ times the Jacobian dσ/dw = σ₀ sigmoid(w)
     assert "alpha_scale_w" in a and "recovery_blend_scale_w" in b
+    from numpyro.handlers import seed, trace
+
+    site = trace(seed(rowing_model, 0)).get_trace(data, spec)["alpha_scale_w"]
+    sd, w = spec.param("alpha").scale_prior, np.linspace(-6.0, 4.0, 11)
+    s0 = sd / 10
+    sigma = s0 * np.logaddexp(0.0, w)
+    expected = stats.halfnorm(scale=sd).logpdf(sigma) + np.log(s0 / (1 + np.exp(-w)))
+    np.testing.assert_allclose(site["fn"].log_prob(w), expected, rtol=1e-10)
     for draws in (a, b):
         for p in spec.parameters:
             if p.level == "athlete":
