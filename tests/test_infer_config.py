@@ -9,6 +9,7 @@ import numpy as np
 import numpyro.distributions as dist
 import pandas as pd
 import pytest
+from numpyro.handlers import seed, trace
 
 from rowbayes._errors import InputError
 from rowbayes.infer import (
@@ -186,8 +187,6 @@ def test_centred_and_non_centred_are_the_same_prior():
     # non-centred, the spread is sampled as w with σ = σ₀ softplus(w): still HalfNormal,
     # its density in w that of σ times the Jacobian dσ/dw = σ₀ sigmoid(w)
     assert "alpha_scale_w" in a and "recovery_blend_scale_w" in b
-    from numpyro.handlers import seed, trace
-
     site = trace(seed(rowing_model, 0)).get_trace(data, spec)["alpha_scale_w"]
     sd, w = spec.param("alpha").scale_prior, np.linspace(-6.0, 4.0, 11)
     s0 = sd / 10

@@ -396,13 +396,10 @@ def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraw
     from numpyro.distributions.transforms import biject_to
     from numpyro.handlers import seed, substitute, trace
 
-    def latent_sites(tr):
-        return {n: s for n, s in tr.items() if s["type"] == "sample" and not s["is_observed"]}
-
     def site_shapes(k):
         with trace() as tr, seed(rng_seed=k):
             _latent_prior(data, spec)
-        return {n: s["value"] for n, s in latent_sites(tr).items()}
+        return {n: s["value"] for n, s in tr.items() if s["type"] == "sample"}
 
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
     shapes = jax.eval_shape(site_shapes, key)  # abstract: nothing drawn or compiled
