@@ -10,12 +10,13 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 from jax.flatten_util import ravel_pytree
-from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_median
+from numpyro.infer import SVI, Predictive, Trace_ELBO, init_to_median
 from numpyro.infer.autoguide import AutoLowRankMultivariateNormal, AutoNormal
 from numpyro.infer.util import constrain_fn, potential_energy
 
 from ._config import ModelSpec
 from ._model import CohortData, observation_model, prior_draws, rowing_model
+from ._nuts import sample_nuts
 
 __all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
@@ -34,7 +35,6 @@ class FitResult:
     posterior_predictive: np.ndarray
     log_likelihood: np.ndarray
     method: str
-    mcmc: object | None = None
 
 
 def _group(samples: dict, chains: int) -> dict:
@@ -97,14 +97,13 @@ def fit_nuts(
     progress: bool = True,
 ) -> FitResult:
     """NUTS in float64, chains in parallel over the available devices (CPU cores), or
-    vectorized (one batched simulator call for all chains) when there are fewer devices than
-    chains.
+    vectorized when there are fewer devices than chains, with a warmup that pools the
+    chains' draws and gradients for the mass matrix (:mod:`rowbayes.infer._nuts`).
 
     ``max_tree_depth`` is ``(warmup, sampling)``: warmup trees stop at depth 5 (31 leapfrog
-    steps). The first adaptation window runs with a unit mass matrix, where a posterior that
-    knows one parameter to 1 % of another's spread makes full-depth trees of 255 steps; a capped
-    tree is still a valid transition, and the adaptation only needs the chain to move. On the
-    seed cohort this cut the warmup's leapfrog steps from 78 to ≤ 31 per iteration.
+    steps). Before the first mass update, a posterior that knows one parameter to 1 % of
+    another's spread makes full-depth trees of 255 steps; a capped tree is still a valid
+    transition, and the adaptation only needs the chain to move.
 
     ``init_params``: unconstrained starting points [chain, ...] (``PriorDraws.initial_params``);
     by default each chain starts at the median of 15 prior draws (NumPyro's
@@ -128,35 +127,25 @@ def fit_nuts(
     def potential(x):
         return potential_energy(rowing_model, model_args, model_kwargs, unravel(x))
 
-    kernel = NUTS(
-        potential_fn=potential, target_accept_prob=target_accept, max_tree_depth=max_tree_depth
-    )
-    method = "parallel" if jax.local_device_count() >= chains else "vectorized"
-    mcmc = MCMC(
-        kernel,
-        num_warmup=warmup,
-        num_samples=draws,
-        num_chains=chains,
-        chain_method=method,
-        progress_bar=progress,
-    )
-    mcmc.run(
+    depth = max_tree_depth if isinstance(max_tree_depth, tuple) else (max_tree_depth,) * 2
+    run = sample_nuts(
+        potential,
+        start,
         k_run,
-        init_params=start[0] if chains == 1 else start,
-        extra_fields=("num_steps", "energy", "diverging"),
+        warmup=warmup,
+        draws=draws,
+        target_accept=target_accept,
+        max_tree_depth=depth,
+        progress=progress,
     )
-    # (on one device: the draws come back sharded over the chains' devices)
-    flat = _constrained(np.asarray(mcmc.get_samples()), unravel, model_args, model_kwargs)
+    flat = _constrained(run.z.reshape(-1, run.z.shape[-1]), unravel, model_args, model_kwargs)
     samples = _group(flat, chains)
-    extra = mcmc.get_extra_fields(group_by_chain=True)
-    sampling_depth = max_tree_depth[1] if isinstance(max_tree_depth, tuple) else max_tree_depth
     stats = {
-        "diverging": np.asarray(extra["diverging"]),
-        "energy": np.asarray(extra["energy"]),
-        **tree_stats(np.asarray(extra["num_steps"]), sampling_depth),
+        **{k: v for k, v in run.stats.items() if k != "n_steps"},
+        **tree_stats(run.stats["n_steps"], depth[1]),
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
-    return FitResult(samples, stats, ppc, ll, "nuts", mcmc)
+    return FitResult(samples, stats, ppc, ll, "nuts")
 
 
 def _constrained(z, unravel, model_args, model_kwargs) -> dict:

@@ -371,10 +371,12 @@ def kinematics_basis(
 
 @partial(jax.jit, static_argnums=(1, 2, 3))
 def _basis(p: Params, n_drive: int, n_recovery: int, model: Model) -> KinematicsBasis:
-    k0, k1 = (
-        _kinematics(replace(p, recovery_blend=w), n_drive, n_recovery, model) for w in (0.0, 1.0)
+    # both blends in one vectorized solve: one copy of the kinematics to compile, not two
+    k = jax.vmap(lambda w: _kinematics(replace(p, recovery_blend=w), n_drive, n_recovery, model))(
+        jnp.array([0.0, 1.0])
     )
-    delta = jax.tree.map(lambda a, b: b - a, k0, k1)
+    k0 = jax.tree.map(lambda a: a[0], k)
+    delta = jax.tree.map(lambda a: a[1] - a[0], k)
     return KinematicsBasis(k0, delta, jnp.asarray(thrust_scale(p)))
 
 

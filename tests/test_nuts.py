@@ -1,0 +1,93 @@
+"""The NUTS driver: pooled, gradient-informed warmup (rowbayes.infer._nuts)."""
+
+import arviz as az
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rowbayes.infer._nuts import adaptation_windows, sample_nuts
+
+SIGMA = np.array([0.01, 0.3, 1.0, 5.0, 100.0])  # coordinates' sds, 4 decades apart
+MU = np.array([1.0, -2.0, 0.5, 10.0, -300.0])
+
+
+def gaussian_potential(x):
+    return 0.5 * jnp.sum(((x - MU) / SIGMA) ** 2)
+
+
+def far_starts(chains):
+    """Starts 3-10 sds from the mean, different per chain."""
+    offsets = np.linspace(3.0, 10.0, chains)[:, None] * np.array([1, -1, 1, -1, 1])
+    return MU + offsets * SIGMA
+
+
+@pytest.mark.parametrize(
+    "warmup, expected",
+    [
+        (300, [(0, 10), (10, 30), (30, 70), (70, 150), (150, 250)]),
+        (1000, [(0, 10), (10, 30), (30, 70), (70, 150), (150, 310), (310, 630), (630, 950)]),
+        (100, [(0, 10), (10, 30), (30, 80)]),
+        (19, []),
+    ],
+)
+def test_adaptation_windows_reference(warmup, expected):
+    assert adaptation_windows(warmup) == expected
+
+
+@pytest.mark.parametrize("warmup", [20, 57, 150, 301, 2000])
+def test_adaptation_windows_are_contiguous_and_leave_a_final_buffer(warmup):
+    w = adaptation_windows(warmup)
+    assert w[0][0] == 0
+    assert all(a[1] == b[0] for a, b in zip(w[:-1], w[1:], strict=True))
+    assert w[-1][1] == warmup - min(50, warmup // 5)
+    sizes = [b - a for a, b in w]
+    assert all(s2 >= s1 for s1, s2 in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+@pytest.mark.parametrize("chains", [2, 4])  # 2: parallel on the 2 test devices; 4: vectorized
+def test_pooled_mass_is_exact_for_a_gaussian(chains):
+    """For a Gaussian, ∇U = (x − μ)/σ², so √(Var x / Var ∇U) = σ² for any draws: the adapted
+    inverse mass is Stan's regularisation of σ² with n = chains × the last window's length,
+    which checks that every chain's draws were pooled."""
+    res = sample_nuts(
+        gaussian_potential, far_starts(chains), jax.random.key(0), warmup=300, draws=50
+    )
+    n = chains * (250 - 150)  # the last window of a 300-iteration warmup
+    expected = n / (n + 5) * SIGMA**2 + 1e-3 * 5 / (n + 5)
+    np.testing.assert_allclose(res.inverse_mass, expected, rtol=1e-9)
+
+
+def test_draws_of_a_gaussian_match_its_moments():
+    """Means and variances within 4 Monte Carlo standard errors (ESS from ArviZ), from starts
+    up to 10 sds away: the start move, warmup and sampling together are a valid sampler."""
+    res = sample_nuts(gaussian_potential, far_starts(4), jax.random.key(1), warmup=300, draws=1000)
+    assert res.z.shape == (4, 1000, 5)
+    std = (res.z - MU) / SIGMA
+    for j in range(5):
+        x = std[:, :, j]
+        se_mean = 1.0 / np.sqrt(float(az.ess(x)))
+        assert abs(x.mean()) < 4 * se_mean
+        x2 = x**2
+        se_var = np.sqrt(2.0) / np.sqrt(float(az.ess(x2)))  # sd of a χ²₁ variate is √2
+        assert abs(x2.mean() - 1.0) < 4 * se_var
+    assert not res.stats["diverging"].any()
+
+
+def test_sampling_phase_uses_fixed_adapted_kernel_parameters():
+    res = sample_nuts(gaussian_potential, far_starts(4), jax.random.key(2), warmup=200, draws=300)
+    step = res.stats["step_size"]
+    assert step.shape == (4, 300)
+    assert np.all(step == step[:, :1]) and np.all(step > 0)
+    # dual averaging aims the mean acceptance at the target (0.8); it is not exact, so the
+    # check is loose: a broken adaptation lands near 0 or 1
+    assert 0.6 < res.stats["acceptance_rate"].mean() < 0.95
+    assert res.stats["n_steps"].dtype == np.int32
+
+
+def test_progress_bar_reports_all_iterations(capsys):
+    sample_nuts(
+        gaussian_potential, far_starts(2), jax.random.key(3), warmup=40, draws=40, progress=True
+    )
+    err = capsys.readouterr().err
+    assert "NUTS, all chains" in err and "160/160" in err
