@@ -23,8 +23,10 @@ __all__ = [
     "FEATURES",
     "FEATURE_UNITS",
     "stroke_features",
+    "channel_features",
     "features_table",
     "simulated_curves",
+    "simulated_channels",
     "disturbance_index",
     "DRI_WEIGHTS",
 ]
@@ -111,8 +113,19 @@ def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str
     next catch (the stroke's first point, periodically); stroke-wide means and the harmonic
     transform are periodic.
     """
-    n_phase = curves.shape[0]
-    acc, pitch, rate = curves[:, 0], curves[:, 1], curves[:, 2]
+    return channel_features(
+        curves[:, 0], curves[:, 1], curves[:, 2], period, drive_fraction, n_drive=n_drive
+    )
+
+
+def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
+    """:func:`stroke_features` of the curves' three channels given apart ([phase] each).
+
+    The simulator's likelihood calls this: stacking the channels into one [phase, 3] array
+    only to slice them again costs its gradient a [pair, phase, 3] cotangent with a minor axis
+    of 3 (on the seed cohort 7 % of the gradient).
+    """
+    n_phase = acc.shape[0]
     w = _weights(period, drive_fraction, n_drive, n_phase)  # step i: point i to point i + 1
     wn = 0.5 * (w + jnp.roll(w, 1))  # periodic trapezoid weight of each point
     rec = jnp.arange(n_phase) >= n_drive
@@ -252,11 +265,17 @@ def simulated_curves(stroke, p):
     limits, as a band-limited sensor sampling the jump does. The last node (the next catch) is
     dropped: the StrokeSet grid is half-open.
     """
+    return jnp.stack(simulated_channels(stroke, p), axis=-1)
+
+
+def simulated_channels(stroke, p):
+    """:func:`simulated_curves` as its three channels (acceleration, pitch, pitch rate),
+    [phase] each, for :func:`channel_features`."""
     th, om, om_dot = stroke.theta[:-1], stroke.omega[:-1], stroke.omega_dot[:-1]
     # At a jump (catch, finish) a band-limited sensor passes through the mean of both sides.
     a = 0.5 * (stroke.a[:-1] + stroke.a_left[:-1])
     acc = a - (p.imu_z * om_dot + p.imu_x * om**2) / jnp.cos(th)
-    return jnp.stack([acc, th, om], axis=-1)
+    return acc, th, om
 
 
 def disturbance_index(table: dict[str, np.ndarray]) -> np.ndarray:

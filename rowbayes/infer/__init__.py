@@ -7,6 +7,7 @@ from ._config import load_model_spec as load_model_spec
 from ._config import parse_model_spec as parse_model_spec
 from ._diagnostics import GateReport as GateReport
 from ._diagnostics import check_convergence as check_convergence
+from ._diagnostics import convergence_diagnostics as convergence_diagnostics
 from ._diagnostics import format_gate as format_gate
 from ._diagnostics import summary_table as summary_table
 from ._fit import FitResult as FitResult

@@ -19,6 +19,7 @@ __all__ = [
     "ElementDiagnostic",
     "GateReport",
     "check_convergence",
+    "convergence_diagnostics",
     "record_gate",
     "format_gate",
     "summary_table",
@@ -142,6 +143,7 @@ def check_convergence(
     rhat_max: float = 1.01,
     ess_min: float = 400,
     bfmi_min: float = 0.3,
+    diagnostics: xr.Dataset | None = None,
 ) -> GateReport:
     """Check an MCMC posterior: R-hat, bulk / tail ESS per element, divergences, BFMI per chain.
 
@@ -153,6 +155,7 @@ def check_convergence(
     rhat_max : largest acceptable rank-normalised split R-hat.
     ess_min : smallest acceptable bulk and tail effective sample size (whole run).
     bfmi_min : smallest acceptable Bayesian fraction of missing information, per chain.
+    diagnostics : :func:`convergence_diagnostics` of these variables, when already computed.
 
     For posteriors that are not from MCMC (root attr ``method`` svi / map) the checks do not
     apply: the report has ``checked=False``, ``passed=True`` and a note saying so.
@@ -211,8 +214,7 @@ def check_convergence(
         problems.append("sample_stats has no 'energy': BFMI was not checked")
         _add(advice, ADVICE["stats"])
 
-    with np.errstate(divide="ignore", invalid="ignore"):  # constant draws: 0/0 inside R-hat
-        diag = arviz_stats.summary(post[names], kind="diagnostics", fmt="xarray", round_to="none")
+    diag = convergence_diagnostics(dt, names) if diagnostics is None else diagnostics
     for name in names:
         da = post[name]
         values = da.transpose(*SAMPLE_DIMS, ...).values
@@ -283,6 +285,19 @@ def check_convergence(
     )
 
 
+def convergence_diagnostics(dt: xr.DataTree, var_names: Sequence[str] | None = None) -> xr.Dataset:
+    """Rank-normalised split R-hat and bulk / tail ESS of every element of the posterior's
+    ``var_names`` (ArviZ's ``summary(kind="diagnostics")``), as a Dataset with a ``summary``
+    dimension: what :func:`check_convergence` and :func:`summary_table` read. Compute it once
+    and pass it to both (they take ``diagnostics=``) to spare the second computation."""
+    import arviz_stats
+
+    post = _posterior(dt)
+    names = _var_names(post, var_names)
+    with np.errstate(divide="ignore", invalid="ignore"):  # constant draws: 0/0 inside R-hat
+        return arviz_stats.summary(post[names], kind="diagnostics", fmt="xarray", round_to="none")
+
+
 def record_gate(dt: xr.DataTree, report: GateReport) -> xr.DataTree:
     """Write ``report.as_attrs()`` into ``dt.attrs`` (in place); returns ``dt``."""
     dt.attrs.update(report.as_attrs())
@@ -328,6 +343,7 @@ def summary_table(
     prob: float = 0.90,
     prior_sd: Mapping[str, float] | None = None,
     population_sd: Mapping[str, float] | None = None,
+    diagnostics: xr.Dataset | None = None,
 ) -> pd.DataFrame:
     """One row per (parameter, athlete) element of the posterior.
 
@@ -342,7 +358,8 @@ def summary_table(
     take theirs from the tree's ``prior`` group when there is one, else NaN.
     ``population_sd`` maps a per-athlete parameter to the posterior predictive standard
     deviation of a new athlete's value (the hierarchy's population distribution); NaN for the
-    others.
+    others. ``diagnostics``: :func:`convergence_diagnostics` of these variables, when already
+    computed (e.g. for the gate).
     """
     import arviz_stats
 
@@ -354,9 +371,12 @@ def summary_table(
     prior = dt["prior"].to_dataset() if "prior" in dt.children else None
     prior_sd = dict(prior_sd or {})
     population_sd = dict(population_sd or {})
+    if diagnostics is None:
+        diagnostics = convergence_diagnostics(dt, names)
     with np.errstate(divide="ignore", invalid="ignore"):
-        summ = arviz_stats.summary(post[names], kind="all", fmt="xarray", round_to="none")
+        moments = arviz_stats.summary(post[names], kind="stats", fmt="xarray", round_to="none")
         eti = arviz_stats.eti(post[names], prob=prob)
+    summ = xr.concat([moments, diagnostics[names]], dim="summary")
 
     rows = []
     for name in names:

@@ -56,19 +56,19 @@ def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, c
     def location_scale_loglik(mu_pair, tau):
         lik = observation_model(data, spec, mu_pair, tau)
         df = lik.df if isinstance(lik, dist.StudentT) else None
-        return lik.loc, jnp.broadcast_to(lik.scale, lik.batch_shape), df, lik.log_prob(obs)
+        ll = jnp.where(jnp.asarray(data.mask), lik.log_prob(obs), jnp.nan)
+        return lik.loc, jnp.broadcast_to(lik.scale, lik.batch_shape), df, ll
 
     loc, scale, df, ll = location_scale_loglik(flat["mu_pair"], flat["noise"])
-    loc, scale, ll = np.asarray(loc), np.asarray(scale), np.asarray(ll)
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)))
     if df is not None:
-        eps = rng.standard_t(np.asarray(df), size=loc.shape)
+        ppc = rng.standard_t(np.asarray(df), size=loc.shape)
     else:
-        eps = rng.standard_normal(size=loc.shape)
-    ppc = loc + scale * eps
-    ll = np.where(data.mask[None], ll, np.nan)
+        ppc = rng.standard_normal(size=loc.shape)
+    ppc *= np.asarray(scale)  # in place: these arrays are draws x strokes x features
+    ppc += np.asarray(loc)
     shape = (chains, -1, data.n_strokes, len(data.features))
-    return ppc.reshape(shape), ll.reshape(shape)
+    return ppc.reshape(shape), np.asarray(ll).reshape(shape)
 
 
 def tree_stats(num_steps: np.ndarray, max_depth: int) -> dict[str, np.ndarray]:
@@ -127,6 +127,9 @@ def fit_nuts(
     def potential(x):
         return potential_energy(rowing_model, model_args, model_kwargs, unravel(x))
 
+    def sites(x):
+        return constrain_fn(rowing_model, model_args, model_kwargs, unravel(x), True)
+
     depth = max_tree_depth if isinstance(max_tree_depth, tuple) else (max_tree_depth,) * 2
     run = sample_nuts(
         potential,
@@ -136,36 +139,17 @@ def fit_nuts(
         draws=draws,
         target_accept=target_accept,
         max_tree_depth=depth,
+        values=sites,
         progress=progress,
     )
-    flat = _constrained(run.z.reshape(-1, run.z.shape[-1]), unravel, model_args, model_kwargs)
-    samples = _group(flat, chains)
+    samples = run.values  # [chain, draw, ...]
+    flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in samples.items()}
     stats = {
         **{k: v for k, v in run.stats.items() if k != "n_steps"},
         **tree_stats(run.stats["n_steps"], depth[1]),
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
     return FitResult(samples, stats, ppc, ll, "nuts")
-
-
-def _constrained(z, unravel, model_args, model_kwargs) -> dict:
-    """Every site's value (latent sites constrained, deterministic ones computed) for each
-    flat unconstrained draw [draw, dim]: one compiled model run after sampling, not one per
-    iteration inside the sampler's loop; vectorized over 256 draws at a time, so memory stays
-    bounded for long runs of large cohorts."""
-
-    def one(x):
-        return constrain_fn(rowing_model, model_args, model_kwargs, unravel(x), True)
-
-    n, batch = len(z), min(256, len(z))
-    padded = np.concatenate([z, np.repeat(z[-1:], -n % batch, axis=0)])  # whole batches:
-    blocks = padded.reshape(-1, batch, z.shape[-1])  # one copy of the model in the program
-
-    @jax.jit
-    def run(blocks):
-        return jax.lax.map(jax.vmap(one), blocks)
-
-    return jax.tree.map(lambda v: v.reshape(-1, *v.shape[2:])[:n], run(blocks))
 
 
 def fit_svi(

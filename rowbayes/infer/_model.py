@@ -19,7 +19,7 @@ import pandas as pd
 from numpyro.distributions.transforms import AffineTransform, SoftplusTransform
 
 from .._errors import InputError
-from ..features import simulated_curves, stroke_features
+from ..features import channel_features, simulated_channels
 from ..sim import KinematicsBasis, kinematics_basis, replace, steady_state
 from ._config import PARAMETERS, ModelSpec
 
@@ -173,7 +173,8 @@ def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis
     q = _params_at(values, rate, spec)
     kin = None if basis is None else basis.at(q)
     st = steady_state(q, n_drive=spec.n_drive, n_recovery=spec.n_recovery, kinematics=kin)
-    f = stroke_features(simulated_curves(st, q), st.period, st.drive_fraction, n_drive=st.n_drive)
+    channels = simulated_channels(st, q)
+    f = channel_features(*channels, st.period, st.drive_fraction, n_drive=st.n_drive)
     f["gps_speed"] = st.v_mean
     return jnp.stack([f[name] for name in spec.features])
 
@@ -303,9 +304,7 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
     basis = _basis_for(data, spec)
-    mu_pair = jax.vmap(lambda vals, r, b: predict_features(vals, r, spec, b))(
-        pair_values, jnp.asarray(data.pair_rate), basis
-    )
+    mu_pair = _pair_features(pair_values, jnp.asarray(data.pair_rate), basis, _Static(spec))
     tau = _noise(data, spec)
     if spec.discrepancy is not None:
         mu_pair = mu_pair + _discrepancy(data, spec, tau)[data.pair_athlete]
@@ -320,6 +319,26 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         numpyro.handlers.mask(mask=jnp.asarray(data.mask)),
     ):
         numpyro.sample("obs", lik, obs=obs)
+
+
+class _Static:
+    """A static jit argument compared by identity (a ModelSpec holds a dict: unhashable)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __hash__(self):
+        return id(self.value)
+
+    def __eq__(self, other):
+        return isinstance(other, _Static) and other.value is self.value
+
+
+@partial(jax.jit, static_argnums=3)
+def _pair_features(pair_values, rates, basis, spec):
+    return jax.vmap(lambda vals, r, b: predict_features(vals, r, spec.value, b))(
+        pair_values, rates, basis
+    )
 
 
 def _noise(data: CohortData, spec: ModelSpec):

@@ -87,12 +87,15 @@ class NutsDraws:
     ``z``: flat unconstrained draws [chain, draw, dim]; ``stats``: per transition
     [chain, draw]: ``n_steps`` (leapfrog steps), ``diverging``, ``energy`` (the Hamiltonian,
     for BFMI), ``acceptance_rate`` (the tree's mean Metropolis acceptance) and ``step_size``;
-    ``inverse_mass``: the adapted diagonal inverse mass [dim], shared by the chains.
+    ``inverse_mass``: the adapted diagonal inverse mass [dim], shared by the chains;
+    ``values``: ``values(z)`` of every draw [chain, draw, ...] when :func:`sample_nuts` was
+    given a ``values`` function, else None.
     """
 
     z: np.ndarray
     stats: dict[str, np.ndarray]
     inverse_mass: np.ndarray
+    values: object = None
 
 
 def sample_nuts(
@@ -104,6 +107,7 @@ def sample_nuts(
     draws: int,
     target_accept: float = 0.8,
     max_tree_depth: tuple[int, int] = (5, 8),
+    values=None,
     progress: bool = False,
 ) -> NutsDraws:
     """Run NUTS chains on ``potential`` (a scalar function of one flat vector) from
@@ -112,47 +116,65 @@ def sample_nuts(
     Chains run in parallel over the local devices (``jax.pmap``; on a CPU, host devices) when
     there are enough, else vectorized (``jax.vmap``) on one; the mass estimate is a
     collective over the chains either way. ``max_tree_depth`` is (warmup, sampling).
+    ``values``: a function of one flat draw (a pytree of arrays), evaluated for every draw
+    inside the chains' program, e.g. a model's constrained and deterministic sites.
     """
     start = jnp.asarray(start)
     chains, dim = start.shape
     bar = _Progress(chains * (warmup + draws)) if progress else None
-    chain_fn = _chain_fn(
-        potential,
-        dim,
-        warmup,
-        draws,
-        target_accept,
-        tuple(max_tree_depth),
-        adaptation_windows(warmup),
-        None if bar is None else bar.tick,
-    )
+    settings = _Settings(warmup, draws, target_accept, tuple(max_tree_depth))
+    chain_fn = _chain_fn(potential, values, dim, settings, None if bar is None else bar.tick)
     keys = jax.random.split(key, chains)
     if chains > 1 and jax.local_device_count() >= chains:
         run = jax.pmap(chain_fn, axis_name=_AXIS)
     else:
         run = jax.jit(jax.vmap(chain_fn, axis_name=_AXIS))
     try:
-        z, stats, inverse_mass = run(keys, start)
+        out = run(keys, start)
         # one transfer from the chains' devices (waits for the chains)
-        z, stats, inverse_mass = jax.tree.map(np.asarray, (z, stats, inverse_mass))
+        out = jax.tree.map(np.asarray, out)
     finally:
         if bar is not None:
             bar.close()
-    return NutsDraws(z, stats, inverse_mass[0])
+    return NutsDraws(out["z"], out["stats"], out["inverse_mass"][0], out.get("values"))
 
 
-def _chain_fn(potential, dim, warmup, draws, target_accept, depth, windows, report):
+@dataclass(frozen=True)
+class _Settings:
+    warmup: int
+    draws: int
+    target_accept: float
+    max_tree_depth: tuple[int, int]
+
+
+def _chain_fn(potential, values, dim, settings: _Settings, report):
     """One chain's warmup and sampling (written for one chain; mapped over the chain axis).
     ``report``: a host callback made every few iterations, or None."""
     init_kernel, sample_kernel = hmc(potential_fn=potential, algo="NUTS")
     da_init, da_update = dual_averaging()
+    warmup, draws = settings.warmup, settings.draws
     total = warmup + draws
     ends = np.zeros(total, bool)  # a mass update after this iteration
     collect = np.zeros(total, bool)  # the iteration's draw enters the current window
-    for a, b in windows:
+    for a, b in adaptation_windows(warmup):
         ends[b - 1] = True
         collect[a:b] = True
-    ends, collect = jnp.asarray(ends), jnp.asarray(collect)
+    schedule = (jnp.asarray(ends), jnp.asarray(collect))
+
+    def record(state, step):
+        out = {
+            "z": state.z,
+            "stats": {
+                "n_steps": state.num_steps.astype(jnp.int32),
+                "diverging": state.diverging,
+                "energy": state.energy,
+                "acceptance_rate": state.accept_prob,
+                "step_size": step,
+            },
+        }
+        if values is not None:
+            out["values"] = values(state.z)
+        return out
 
     def chain(key, x0):
         # NumPyro's adaptation off: its warmup count only selects the warmup tree depth
@@ -163,28 +185,20 @@ def _chain_fn(potential, dim, warmup, draws, target_accept, depth, windows, repo
             num_warmup=warmup,
             adapt_step_size=False,
             adapt_mass_matrix=False,
-            target_accept_prob=target_accept,
-            max_tree_depth=depth,
+            target_accept_prob=settings.target_accept,
+            max_tree_depth=settings.max_tree_depth,
             rng_key=key,
         )
         zeros = jnp.zeros(dim)
         step0 = _START_STEP if warmup > 0 else 1.0
         tune = (jnp.asarray(step0), jnp.ones(dim), da_init(jnp.log(10.0)))  # step, inverse mass
         moments = (jnp.zeros(()), zeros, zeros, zeros, zeros)  # n, mean/M2 of x, of ∇U
-        buffers = (
-            jnp.zeros((draws, dim)),
-            {
-                "n_steps": jnp.zeros(draws, jnp.int32),
-                "diverging": jnp.zeros(draws, bool),
-                "energy": jnp.zeros(draws),
-                "acceptance_rate": jnp.zeros(draws),
-                "step_size": jnp.zeros(draws),
-            },
-        )
+        shapes = jax.eval_shape(record, state, tune[0])
+        buffers = jax.tree.map(lambda v: jnp.zeros((draws, *v.shape), v.dtype), shapes)
 
         def body(i, carry):
             state, tune, moments, buffers = carry
-            step, inverse_mass, da = tune
+            step, inverse_mass, _ = tune
             adapt = state.adapt_state._replace(
                 step_size=step,
                 inverse_mass_matrix=inverse_mass,
@@ -192,36 +206,25 @@ def _chain_fn(potential, dim, warmup, draws, target_accept, depth, windows, repo
                 mass_matrix_sqrt_inv=jnp.sqrt(inverse_mass),
             )
             state = sample_kernel(state._replace(adapt_state=adapt))
-            tune, moments = _adapt(
-                i, state, tune, moments, warmup, target_accept, ends, collect, da_init, da_update
-            )
+            tune, moments = _adapt(i, state, tune, moments, settings, schedule, da_init, da_update)
             j = jnp.maximum(i - warmup, 0)  # warmup iterations write slot 0, later overwritten
-            z_buf, stat_buf = buffers
-            new = {
-                "n_steps": state.num_steps.astype(jnp.int32),
-                "diverging": state.diverging,
-                "energy": state.energy,
-                "acceptance_rate": state.accept_prob,
-                "step_size": step,
-            }
-            buffers = (
-                z_buf.at[j].set(state.z),
-                {k: stat_buf[k].at[j].set(v) for k, v in new.items()},
-            )
+            buffers = jax.tree.map(lambda b, v: b.at[j].set(v), buffers, record(state, step))
             if report is not None:
                 every = i % _EVERY == _EVERY - 1
                 lax.cond(every, lambda: jax.debug.callback(report), lambda: None)
             return state, tune, moments, buffers
 
-        _, tune, _, (z, stats) = lax.fori_loop(0, total, body, (state, tune, moments, buffers))
-        return z, stats, tune[1]
+        _, tune, _, out = lax.fori_loop(0, total, body, (state, tune, moments, buffers))
+        return {**out, "inverse_mass": tune[1]}
 
     return chain
 
 
-def _adapt(i, state, tune, moments, warmup, target_accept, ends, collect, da_init, da_update):
-    """One warmup iteration's adaptation (a no-op once ``i >= warmup``)."""
+def _adapt(i, state, tune, moments, settings: _Settings, schedule, da_init, da_update):
+    """One warmup iteration's adaptation (a no-op once ``i >= settings.warmup``)."""
     step, inverse_mass, da = tune
+    warmup, target_accept = settings.warmup, settings.target_accept
+    ends, collect = schedule
     warm = i < warmup
     da_new = da_update(target_accept - state.accept_prob, da)
     log_step, log_step_avg = da_new[0], da_new[1]

@@ -9,7 +9,13 @@ import numpy as np
 import pandas as pd
 
 from ._config import ModelSpec
-from ._diagnostics import GateReport, check_convergence, record_gate, summary_table
+from ._diagnostics import (
+    GateReport,
+    check_convergence,
+    convergence_diagnostics,
+    record_gate,
+    summary_table,
+)
 from ._fit import fit_nuts, fit_svi
 from ._model import CohortData, PriorDraws, cohort_data, population_sd, prior_draws
 from ._posterior import to_datatree_from_samples
@@ -144,12 +150,20 @@ def fit_table(
     if sysid is not None:
         tree.attrs["sysid_jacobian_rank"] = ",".join(map(str, sysid.jac_rank))
     names = [n for n in parameter_names(spec) if n in samples]  # map: no population level
-    gate = check_convergence(tree, names)
+    diagnostics = convergence_diagnostics(tree, names)  # read by the gate and the summary
+    gate = check_convergence(tree, names, diagnostics=diagnostics)
     record_gate(tree, gate)
     prior = tree["prior"].to_dataset()
     prior_sd = {k: float(prior[k].std()) for k in names if k in prior}
     pop_sd = population_sd(tree, spec, seed)
-    summary = summary_table(tree, names, prob=0.90, prior_sd=prior_sd, population_sd=pop_sd)
+    summary = summary_table(
+        tree,
+        names,
+        prob=0.90,
+        prior_sd=prior_sd,
+        population_sd=pop_sd,
+        diagnostics=diagnostics,
+    )
     return Fit(tree, gate, summary, data)
 
 
