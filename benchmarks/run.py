@@ -282,12 +282,10 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws: at 4 x 500 and 4 x 600 the gate (R-hat <= 1.01) failed in 2 of 3 runs
-    # (R-hat 1.011-1.012, the folded R-hat of a recovery blend whose chains' spreads differ).
-    # 300 warmup: at 200 the adapted step was too small (50-step trees, R-hat 1.011 in 1 of 3
-    # runs); at 300 and 400, 15-step trees (README, Benchmarks).
+    # 4 x 700 draws + 200 warmup: the gate passed in 8 of 8 seeds (0-7); at 4 x 600 in 6 of 8
+    # (R-hat 1.0103 and 1.0105), and with 150 warmup in 5 of 6 (README, Benchmarks).
     quick = cfg.min_time < 1.0
-    draws, warmup = (100, 100) if quick else (700, 300)
+    draws, warmup = (100, 100) if quick else (700, 200)
     seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
     runs = []
     for s in seeds:

@@ -37,9 +37,9 @@ from numpyro.infer.hmc import hmc
 from numpyro.infer.hmc_util import dual_averaging
 from numpyro.infer.util import ParamInfo
 
-__all__ = ["NutsDraws", "sample_nuts", "adaptation_windows"]
+__all__ = ["NutsDraws", "sample_nuts", "nuts_chain", "adaptation_windows", "CHAIN_AXIS"]
 
-_AXIS = "chain"
+CHAIN_AXIS = "chain"  # the axis name nuts_chain pools its mass estimate over
 _FIRST_WINDOW = 10  # draws per chain in the first mass window
 _FINAL_BUFFER = 50  # warmup iterations after the last mass update (step size only)
 _MIN_WARMUP = 20  # shorter warmups adapt the step size only
@@ -122,13 +122,21 @@ def sample_nuts(
     start = jnp.asarray(start)
     chains, dim = start.shape
     bar = _Progress(chains * (warmup + draws)) if progress else None
-    settings = _Settings(warmup, draws, target_accept, tuple(max_tree_depth))
-    chain_fn = _chain_fn(potential, values, dim, settings, None if bar is None else bar.tick)
+    chain_fn = nuts_chain(
+        potential,
+        dim,
+        warmup=warmup,
+        draws=draws,
+        target_accept=target_accept,
+        max_tree_depth=max_tree_depth,
+        values=values,
+        report=None if bar is None else bar.tick,
+    )
     keys = jax.random.split(key, chains)
     if chains > 1 and jax.local_device_count() >= chains:
-        run = jax.pmap(chain_fn, axis_name=_AXIS)
+        run = jax.pmap(chain_fn, axis_name=CHAIN_AXIS)
     else:
-        run = jax.jit(jax.vmap(chain_fn, axis_name=_AXIS))
+        run = jax.jit(jax.vmap(chain_fn, axis_name=CHAIN_AXIS))
     try:
         out = run(keys, start)
         # one transfer from the chains' devices (waits for the chains)
@@ -147,9 +155,24 @@ class _Settings:
     max_tree_depth: tuple[int, int]
 
 
-def _chain_fn(potential, values, dim, settings: _Settings, report):
-    """One chain's warmup and sampling (written for one chain; mapped over the chain axis).
-    ``report``: a host callback made every few iterations, or None."""
+def nuts_chain(
+    potential,
+    dim: int,
+    *,
+    warmup: int,
+    draws: int,
+    target_accept: float = 0.8,
+    max_tree_depth: tuple[int, int] = (5, 8),
+    values=None,
+    report=None,
+):
+    """One chain's warmup and sampling, ``chain(key, x0) -> {"z", "stats", "inverse_mass",
+    ("values")}`` with arrays [draw, ...]: written for one chain, to be mapped over chains
+    with ``jax.pmap`` or ``jax.vmap`` and ``axis_name=CHAIN_AXIS`` (the mass estimate is a
+    collective over that axis). :func:`sample_nuts` runs it; a study that vectorizes whole
+    fits (simulation-based calibration) maps it itself. ``report``: a host callback made
+    every few iterations, or None."""
+    settings = _Settings(warmup, draws, target_accept, tuple(max_tree_depth))
     init_kernel, sample_kernel = hmc(potential_fn=potential, algo="NUTS")
     da_init, da_update = dual_averaging()
     warmup, draws = settings.warmup, settings.draws
@@ -257,11 +280,12 @@ def _pooled_inverse_mass(moments, previous):
     """√(Var[x] / Var[∇U]) per coordinate over the window's draws of all chains, regularised
     as Stan does; coordinates whose draws or gradients did not vary keep ``previous``."""
     n, mx, m2x, mg, m2g = moments
-    total = lax.psum(n, _AXIS)
+    total = lax.psum(n, CHAIN_AXIS)
 
     def pooled_var(mean, m2):  # Chan et al.'s combination of per-chain moments
-        grand = lax.psum(n * mean, _AXIS) / total
-        return (lax.psum(m2, _AXIS) + lax.psum(n * (mean - grand) ** 2, _AXIS)) / (total - 1.0)
+        grand = lax.psum(n * mean, CHAIN_AXIS) / total
+        spread = lax.psum(m2, CHAIN_AXIS) + lax.psum(n * (mean - grand) ** 2, CHAIN_AXIS)
+        return spread / (total - 1.0)
 
     vx, vg = pooled_var(mx, m2x), pooled_var(mg, m2g)
     ok = (vx > 0) & (vg > 0) & jnp.isfinite(vx) & jnp.isfinite(vg)

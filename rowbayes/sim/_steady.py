@@ -602,6 +602,12 @@ def _steady_state(
         kin = _kinematics(p, n_drive, n_recovery, model)
     h = kin.h
     c, dcoef, F, slide, aug = _surge_coefficients(kin, p, model)
+    # Materialise the surge coefficients (and, through the barrier's AD rules, their tangents
+    # and cotangents). Without it XLA fuses the element-wise chain that makes them, and in a
+    # gradient the chain of their cotangents, into each consumer, recomputing it for every
+    # per-parameter reduction: the seed cohort's NUTS sampling ran 6.8 s with it inlined,
+    # 5.0 s with it materialised.
+    c, dcoef = jax.lax.optimization_barrier((c, dcoef))
     v_nodes, totals, valid = _METHODS[method](h, c, dcoef, F, slide, aug, p)
 
     # Node values (the first stage of each step is its start node); close the orbit with node 0.

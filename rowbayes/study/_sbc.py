@@ -14,12 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
+from jax.flatten_util import ravel_pytree
 from numpyro.infer import Predictive, init_to_median
-from numpyro.infer.hmc import hmc
 from numpyro.infer.util import initialize_model
 from scipy import stats
 
 from ..infer import CohortData, ModelSpec, rowing_model
+from ..infer._nuts import CHAIN_AXIS, nuts_chain
 
 __all__ = ["SBCResult", "sbc", "rank_uniformity", "interval_coverage", "binomial_range"]
 
@@ -49,15 +50,17 @@ def sbc(
     n_ranks: int = 99,
     seed: int = 0,
     target_accept: float = 0.9,
-    max_tree_depth: int = 6,
+    max_tree_depth: int | tuple[int, int] = 6,
 ) -> SBCResult:
     """Run ``replicates`` prior -> data -> NUTS fits on the design of ``data`` (its athletes,
     strokes and rate bins; its observed values are not used).
 
-    All replicates and chains run as one vectorized NUTS (``jax.vmap`` over NumPyro's
-    functional ``hmc`` kernel, the observations a traced argument): one compilation, and one
-    batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a call
-    per lane (measured for a 3-athlete design: 8 lanes cost 1.3×, 64 lanes 5.4× one lane).
+    All replicates and chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the
+    chain of :func:`rowbayes.infer._nuts.nuts_chain`, its warmup pooling each replicate's
+    chains) under ``jax.vmap`` with the observations a traced argument: one compilation, and
+    one batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a
+    call per lane (measured for a 3-athlete design: 8 lanes cost 1.3×, 64 lanes 5.4× one
+    lane).
     Per-athlete parameters (natural scale) are ranked among ``n_ranks`` draws taken evenly
     from the ``chains × draws`` posterior draws.
 
@@ -81,32 +84,25 @@ def sbc(
         dynamic_args=True,
         model_kwargs={"obs": obs[0]},
     )
-    init_kernel, sample_kernel = hmc(potential_fn_gen=info.potential_fn, algo="NUTS")
-    z0 = info.param_info.z
+    flat0, unravel = ravel_pytree(info.param_info.z)
+    depth = max_tree_depth if isinstance(max_tree_depth, tuple) else (max_tree_depth,) * 2
 
-    def one_chain(key, y):
-        kw = {"obs": y}
-        state = init_kernel(
-            z0,
-            warmup,
-            target_accept_prob=target_accept,
-            max_tree_depth=max_tree_depth,
-            model_kwargs=kw,
-            rng_key=key,
+    def one_replicate(keys, y):
+        post = info.postprocess_fn(obs=y)
+        chain = nuts_chain(
+            lambda x: info.potential_fn(obs=y)(unravel(x)),
+            flat0.size,
+            warmup=warmup,
+            draws=draws,
+            target_accept=target_accept,
+            max_tree_depth=depth,
+            values=lambda x: {k: v for k, v in post(unravel(x)).items() if k in names},
         )
-
-        def step(state, _):
-            state = sample_kernel(state, model_kwargs=kw)
-            return state, (state.z, state.diverging)
-
-        _, (z, diverging) = jax.lax.scan(step, state, None, length=warmup + draws)
-        z = jax.tree.map(lambda v: v[warmup:], z)
-        sites = jax.vmap(info.postprocess_fn(obs=y))(z)
-        return {k: sites[k] for k in names}, diverging[warmup:].sum()
+        out = jax.vmap(chain, in_axes=(0, None), axis_name=CHAIN_AXIS)(keys, flat0)
+        return out["values"], out["stats"]["diverging"].sum()
 
     keys = jax.random.split(k_fit, replicates * chains).reshape(replicates, chains)
-    run = jax.jit(jax.vmap(jax.vmap(one_chain, in_axes=(0, None))))  # [replicate, chain]
-    post, diverging = run(keys, obs)
+    post, diverging = jax.jit(jax.vmap(one_replicate))(keys, obs)  # [replicate, chain, ...]
     pick = np.linspace(0, total - 1, n_ranks).round().astype(int)
     rows = []
     for name in names:
@@ -129,7 +125,7 @@ def sbc(
                     }
                 )
     table = pd.DataFrame(rows).sort_values(["replicate", "parameter"], kind="stable")
-    return SBCResult(table.reset_index(drop=True), n_ranks, np.asarray(diverging).sum(axis=1))
+    return SBCResult(table.reset_index(drop=True), n_ranks, np.asarray(diverging))
 
 
 def rank_uniformity(ranks: np.ndarray, n_ranks: int, bins: int = 10) -> float:
