@@ -16,6 +16,7 @@ import jax
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
+import pandas as pd
 import pytest
 import xarray as xr
 from numpyro.infer import MCMC, NUTS, Predictive
@@ -24,6 +25,7 @@ from rowbayes._errors import InputError
 from rowbayes.infer._diagnostics import (
     GateReport,
     check_convergence,
+    convergence_diagnostics,
     format_gate,
     record_gate,
     summary_table,
@@ -449,6 +451,16 @@ def test_gate_thresholds_and_var_names(good_dt):
 
 # ---------------------------------------------------------------------------------------------
 # summary table
+
+
+def test_shared_diagnostics_give_the_same_gate_and_summary(good_dt, broken_dt):
+    """fit_table computes R-hat and ESS once for the gate and the summary: passing them in
+    changes nothing, for a passing and a failing posterior."""
+    for dt in (good_dt, broken_dt):
+        diag = convergence_diagnostics(dt)
+        assert check_convergence(dt, diagnostics=diag) == check_convergence(dt)
+        pd.testing.assert_frame_equal(summary_table(dt, diagnostics=diag), summary_table(dt))
+    assert check_convergence(good_dt).passed and not check_convergence(broken_dt).passed
 
 
 def test_summary_table(good_dt):
