@@ -90,4 +90,4 @@ def test_progress_bar_reports_all_iterations(capsys):
         gaussian_potential, far_starts(2), jax.random.key(3), warmup=40, draws=40, progress=True
     )
     err = capsys.readouterr().err
-    assert "NUTS, all chains" in err and "160/160" in err
+    assert "NUTS, 2 chains" in err and "160/160" in err

@@ -121,7 +121,7 @@ def sample_nuts(
     """
     start = jnp.asarray(start)
     chains, dim = start.shape
-    bar = _Progress(chains * (warmup + draws)) if progress else None
+    bar = _Progress(chains * (warmup + draws), chains) if progress else None
     chain_fn = nuts_chain(
         potential,
         dim,
@@ -302,10 +302,10 @@ _EVERY = 20  # iterations per chain between progress updates
 class _Progress:
     """A tqdm bar over all chains' iterations; :meth:`tick` is the compiled chains' callback."""
 
-    def __init__(self, total: int):
+    def __init__(self, total: int, chains: int):
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=total, desc="NUTS, all chains", unit="it")
+        self.bar = tqdm(total=total, desc=f"NUTS, {chains} chains", unit="it")
 
     def tick(self):
         self.bar.update(_EVERY)
