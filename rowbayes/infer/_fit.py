@@ -110,10 +110,10 @@ def fit_nuts(
     ``init_to_median``, computed here without the simulator, so the compiled sampler holds
     one copy of the model's gradient fewer).
 
-    NUTS moves one flat vector of the unconstrained sites (its leapfrog, U-turn and
-    adaptation code then compiles once, not once per site: the sampler's XLA compilation on
-    the seed cohort went from 10.9 to 6.5 s) and the deterministic sites (natural-scale
-    parameters, ``mu_pair``) are computed for all draws after sampling.
+    NUTS moves one flat vector of the unconstrained sites (its leapfrog and U-turn code then
+    compiles once, not once per site), and every draw's sites (constrained latents, the
+    natural-scale parameters, ``mu_pair``) are computed inside the chains' program, in
+    parallel over the chains, not by a second compiled program after sampling.
     """
     key = jax.random.key(seed)
     k_run, k_ppc, k_init = jax.random.split(key, 3)

@@ -17,9 +17,9 @@ NumPyro's own adaptation switched off); the warmup that tunes them is written he
   Stan's per-chain estimate needs a 75-iteration start buffer and windows of 25 and 50 draws
   before its mass matrix helps; four chains' pooled draws and gradients do not.
 
-On the seed cohort (4 chains × 300 warmup) this took the warmup from 27.4 to 14.8 leapfrog
-steps per iteration, and the sampling phase's minimum bulk ESS from 1073–1259 to 1052–1315 at
-600 draws instead of 700 (README, Benchmarks).
+On the seed cohort (4 chains, seed 1) this took the warmup's trees from 27.4 to 14.8 leapfrog
+steps per iteration at 300 warmup iterations, and 200 iterations now do what 300 did (16.5–16.9
+steps per iteration; at 4 × 700 draws the gate passed in 8 of 8 seeds; README, Benchmarks).
 
 Sampling after warmup uses fixed step sizes and masses, so the draws are plain NUTS
 transitions: the adaptation changes how fast the chains mix, never what they sample.
