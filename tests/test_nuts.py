@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rowbayes.infer import _nuts as nuts
 from rowbayes.infer._nuts import adaptation_windows, sample_nuts
 
 SIGMA = np.array([0.01, 0.3, 1.0, 5.0, 100.0])  # coordinates' sds, 4 decades apart
@@ -85,9 +86,24 @@ def test_sampling_phase_uses_fixed_adapted_kernel_parameters():
     assert res.stats["n_steps"].dtype == np.int32
 
 
-def test_progress_bar_reports_all_iterations(capsys):
-    sample_nuts(
-        gaussian_potential, far_starts(2), jax.random.key(3), warmup=40, draws=40, progress=True
+@pytest.mark.parametrize("chains", [2, 4])  # 2 parallel on the test devices, 4 vectorized
+def test_progress_bar_counts_every_chain(capsys, monkeypatch, chains):
+    """The chains' callbacks count every iteration of every chain (80 per chain here, a
+    multiple of the update interval) before the bar is closed."""
+    counted = []
+    close = nuts._Progress.close
+    monkeypatch.setattr(
+        nuts._Progress, "close", lambda self: (counted.append(self.bar.n), close(self))
     )
+    sample_nuts(
+        gaussian_potential,
+        far_starts(chains),
+        jax.random.key(3),
+        warmup=40,
+        draws=40,
+        progress=True,
+    )
+    total = chains * 80
+    assert counted == [total]
     err = capsys.readouterr().err
-    assert "NUTS, 2 chains" in err and "160/160" in err
+    assert f"NUTS, {chains} chains" in err and f"{total}/{total}" in err

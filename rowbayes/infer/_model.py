@@ -336,6 +336,9 @@ class _Static:
 
 @partial(jax.jit, static_argnums=3)
 def _pair_features(pair_values, rates, basis, spec):
+    """Every (athlete, rate bin) pair's predicted features [pair, feature]. Jitted so that the
+    traces of one fit (the gradient's, every draw's sites) share one trace of the simulator:
+    tracing the chains' program 1.28 → 1.09–1.14 s on the seed cohort."""
     return jax.vmap(lambda vals, r, b: predict_features(vals, r, spec.value, b))(
         pair_values, rates, basis
     )

@@ -50,9 +50,8 @@ _MIN_WARMUP = 20  # shorter warmups adapt the step size only
 # every later point of its tree carries its true potential and gradient. Each of those has
 # far lower energy than the start, so the transition moves to one of them (within ~0.03 of
 # the start) and from then on the chain's state is consistent. That one warmup transition is
-# not a NUTS transition; warmup transitions are discarded. (With the real start potential the
-# first transition, at NumPyro's initial step of 1, is usually rejected as divergent, i.e.
-# the chain stays at the start as it does here in effect.)
+# not a NUTS transition; warmup transitions are discarded. (At a first step of 1 the drift
+# carried the chains far from their starts and the warmup did not recover: R-hat 2.07.)
 _START_POTENTIAL = 1e100
 _START_STEP = 1e-3
 
@@ -62,10 +61,10 @@ def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
 
     The first window has 10 iterations and each next one twice the previous (the last one
     cut at the end of the slow phase); a window is stretched to that end when less than its
-    own length would remain after it. The slow
-    phase ends ``min(50, warmup // 5)`` iterations before the warmup does, so the step size
-    adapts to the final mass. A warmup shorter than 20 adapts the step size only (no
-    windows). For 300: (0, 10), (10, 30), (30, 70), (70, 150), (150, 250).
+    own length would remain after it. The slow phase ends ``min(50, warmup // 5)``
+    iterations before the warmup does, so the step size adapts to the final mass. A warmup
+    shorter than 20 adapts the step size only (no windows). For 300: (0, 10), (10, 30),
+    (30, 70), (70, 150), (150, 250).
     """
     if warmup < _MIN_WARMUP:
         return []
@@ -121,7 +120,9 @@ def sample_nuts(
     """
     start = jnp.asarray(start)
     chains, dim = start.shape
-    bar = _Progress(chains * (warmup + draws), chains) if progress else None
+    parallel = chains > 1 and jax.local_device_count() >= chains
+    # a callback under pmap runs once per chain, under vmap once for all of them
+    bar = _Progress(chains * (warmup + draws), chains, parallel) if progress else None
     chain_fn = nuts_chain(
         potential,
         dim,
@@ -133,7 +134,7 @@ def sample_nuts(
         report=None if bar is None else bar.tick,
     )
     keys = jax.random.split(key, chains)
-    if chains > 1 and jax.local_device_count() >= chains:
+    if parallel:
         run = jax.pmap(chain_fn, axis_name=CHAIN_AXIS)
     else:
         run = jax.jit(jax.vmap(chain_fn, axis_name=CHAIN_AXIS))
@@ -302,13 +303,14 @@ _EVERY = 20  # iterations per chain between progress updates
 class _Progress:
     """A tqdm bar over all chains' iterations; :meth:`tick` is the compiled chains' callback."""
 
-    def __init__(self, total: int, chains: int):
+    def __init__(self, total: int, chains: int, per_chain_callbacks: bool):
         from tqdm.auto import tqdm
 
         self.bar = tqdm(total=total, desc=f"NUTS, {chains} chains", unit="it")
+        self.step = _EVERY if per_chain_callbacks else _EVERY * chains
 
     def tick(self):
-        self.bar.update(_EVERY)
+        self.bar.update(self.step)
 
     def close(self):
         self.bar.update(self.bar.total - self.bar.n)
