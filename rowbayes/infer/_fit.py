@@ -16,7 +16,7 @@ from numpyro.infer.util import constrain_fn, potential_energy
 
 from ._config import ModelSpec
 from ._model import CohortData, observation_model, prior_draws, rowing_model
-from ._nuts import sample_nuts
+from ._nuts import sample_nuts, tree_depths
 
 __all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
@@ -56,7 +56,7 @@ def _predictive_and_loglik(key, data: CohortData, spec: ModelSpec, flat: dict, c
     def location_scale_loglik(mu_pair, tau):
         lik = observation_model(data, spec, mu_pair, tau)
         df = lik.df if isinstance(lik, dist.StudentT) else None
-        ll = jnp.where(jnp.asarray(data.mask), lik.log_prob(obs), jnp.nan)
+        ll = jnp.where(jnp.asarray(data.mask)[None], lik.log_prob(obs), jnp.nan)
         return lik.loc, jnp.broadcast_to(lik.scale, lik.batch_shape), df, ll
 
     loc, scale, df, ll = location_scale_loglik(flat["mu_pair"], flat["noise"])
@@ -130,7 +130,6 @@ def fit_nuts(
     def sites(x):
         return constrain_fn(rowing_model, model_args, model_kwargs, unravel(x), True)
 
-    depth = max_tree_depth if isinstance(max_tree_depth, tuple) else (max_tree_depth,) * 2
     run = sample_nuts(
         potential,
         start,
@@ -138,7 +137,7 @@ def fit_nuts(
         warmup=warmup,
         draws=draws,
         target_accept=target_accept,
-        max_tree_depth=depth,
+        max_tree_depth=max_tree_depth,
         values=sites,
         progress=progress,
     )
@@ -146,7 +145,7 @@ def fit_nuts(
     flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in samples.items()}
     stats = {
         **{k: v for k, v in run.stats.items() if k != "n_steps"},
-        **tree_stats(run.stats["n_steps"], depth[1]),
+        **tree_stats(run.stats["n_steps"], tree_depths(max_tree_depth)[1]),
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
     return FitResult(samples, stats, ppc, ll, "nuts")

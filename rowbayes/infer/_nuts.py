@@ -37,7 +37,14 @@ from numpyro.infer.hmc import hmc
 from numpyro.infer.hmc_util import dual_averaging
 from numpyro.infer.util import ParamInfo
 
-__all__ = ["NutsDraws", "sample_nuts", "nuts_chain", "adaptation_windows", "CHAIN_AXIS"]
+__all__ = [
+    "NutsDraws",
+    "sample_nuts",
+    "nuts_chain",
+    "adaptation_windows",
+    "tree_depths",
+    "CHAIN_AXIS",
+]
 
 CHAIN_AXIS = "chain"  # the axis name nuts_chain pools its mass estimate over
 _FIRST_WINDOW = 10  # draws per chain in the first mass window
@@ -79,6 +86,13 @@ def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
     return windows
 
 
+def tree_depths(max_tree_depth: int | tuple[int, int]) -> tuple[int, int]:
+    """``(warmup, sampling)`` maximum tree depths from one depth for both, or a pair."""
+    if isinstance(max_tree_depth, tuple):
+        return max_tree_depth
+    return (max_tree_depth, max_tree_depth)
+
+
 @dataclass(frozen=True)
 class NutsDraws:
     """Draws of :func:`sample_nuts`.
@@ -105,7 +119,7 @@ def sample_nuts(
     warmup: int,
     draws: int,
     target_accept: float = 0.8,
-    max_tree_depth: tuple[int, int] = (5, 8),
+    max_tree_depth: int | tuple[int, int] = (5, 8),
     values=None,
     progress: bool = False,
 ) -> NutsDraws:
@@ -114,7 +128,7 @@ def sample_nuts(
 
     Chains run in parallel over the local devices (``jax.pmap``; on a CPU, host devices) when
     there are enough, else vectorized (``jax.vmap``) on one; the mass estimate is a
-    collective over the chains either way. ``max_tree_depth`` is (warmup, sampling).
+    collective over the chains either way. ``max_tree_depth``: one depth, or (warmup, sampling).
     ``values``: a function of one flat draw (a pytree of arrays), evaluated for every draw
     inside the chains' program, e.g. a model's constrained and deterministic sites.
     """
@@ -148,14 +162,6 @@ def sample_nuts(
     return NutsDraws(out["z"], out["stats"], out["inverse_mass"][0], out.get("values"))
 
 
-@dataclass(frozen=True)
-class _Settings:
-    warmup: int
-    draws: int
-    target_accept: float
-    max_tree_depth: tuple[int, int]
-
-
 def nuts_chain(
     potential,
     dim: int,
@@ -163,7 +169,7 @@ def nuts_chain(
     warmup: int,
     draws: int,
     target_accept: float = 0.8,
-    max_tree_depth: tuple[int, int] = (5, 8),
+    max_tree_depth: int | tuple[int, int] = (5, 8),
     values=None,
     report=None,
 ):
@@ -173,10 +179,8 @@ def nuts_chain(
     collective over that axis). :func:`sample_nuts` runs it; a study that vectorizes whole
     fits (simulation-based calibration) maps it itself. ``report``: a host callback made
     every few iterations, or None."""
-    settings = _Settings(warmup, draws, target_accept, tuple(max_tree_depth))
     init_kernel, sample_kernel = hmc(potential_fn=potential, algo="NUTS")
     da_init, da_update = dual_averaging()
-    warmup, draws = settings.warmup, settings.draws
     total = warmup + draws
     ends = np.zeros(total, bool)  # a mass update after this iteration
     collect = np.zeros(total, bool)  # the iteration's draw enters the current window
@@ -209,8 +213,8 @@ def nuts_chain(
             num_warmup=warmup,
             adapt_step_size=False,
             adapt_mass_matrix=False,
-            target_accept_prob=settings.target_accept,
-            max_tree_depth=settings.max_tree_depth,
+            target_accept_prob=target_accept,
+            max_tree_depth=tree_depths(max_tree_depth),
             rng_key=key,
         )
         zeros = jnp.zeros(dim)
@@ -230,7 +234,9 @@ def nuts_chain(
                 mass_matrix_sqrt_inv=jnp.sqrt(inverse_mass),
             )
             state = sample_kernel(state._replace(adapt_state=adapt))
-            tune, moments = _adapt(i, state, tune, moments, settings, schedule, da_init, da_update)
+            tune, moments = _adapt(
+                i, state, tune, moments, warmup, target_accept, schedule, (da_init, da_update)
+            )
             j = jnp.maximum(i - warmup, 0)  # warmup iterations write slot 0, later overwritten
             buffers = jax.tree.map(lambda b, v: b.at[j].set(v), buffers, record(state, step))
             if report is not None:
@@ -244,11 +250,11 @@ def nuts_chain(
     return chain
 
 
-def _adapt(i, state, tune, moments, settings: _Settings, schedule, da_init, da_update):
-    """One warmup iteration's adaptation (a no-op once ``i >= settings.warmup``)."""
+def _adapt(i, state, tune, moments, warmup, target_accept, schedule, dual):
+    """One warmup iteration's adaptation (a no-op once ``i >= warmup``)."""
     step, inverse_mass, da = tune
-    warmup, target_accept = settings.warmup, settings.target_accept
     ends, collect = schedule
+    da_init, da_update = dual
     warm = i < warmup
     da_new = da_update(target_accept - state.accept_prob, da)
     log_step, log_step_avg = da_new[0], da_new[1]

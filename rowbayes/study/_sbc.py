@@ -85,7 +85,6 @@ def sbc(
         model_kwargs={"obs": obs[0]},
     )
     flat0, unravel = ravel_pytree(info.param_info.z)
-    depth = max_tree_depth if isinstance(max_tree_depth, tuple) else (max_tree_depth,) * 2
 
     def one_replicate(keys, y):
         post = info.postprocess_fn(obs=y)
@@ -95,7 +94,7 @@ def sbc(
             warmup=warmup,
             draws=draws,
             target_accept=target_accept,
-            max_tree_depth=depth,
+            max_tree_depth=max_tree_depth,
             values=lambda x: {k: v for k, v in post(unravel(x)).items() if k in names},
         )
         out = jax.vmap(chain, in_axes=(0, None), axis_name=CHAIN_AXIS)(keys, flat0)
