@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 
@@ -11,7 +11,15 @@ from .._errors import InputError
 from ..features import FEATURES
 from ..sim import PRESETS, preset
 
-__all__ = ["ModelSpec", "ParamSpec", "Normal", "load_model_spec", "parse_model_spec", "PARAMETERS"]
+__all__ = [
+    "ModelSpec",
+    "ParamSpec",
+    "Normal",
+    "Discrepancy",
+    "load_model_spec",
+    "parse_model_spec",
+    "PARAMETERS",
+]
 
 #: Parameters a model may infer: the transforms their priors may be written on (the first is
 #: the default; ``transform = "..."`` in a config picks another) and the Params field each
@@ -62,22 +70,43 @@ class ParamSpec:
 
 
 @dataclass(frozen=True)
+class Discrepancy:
+    """Model discrepancy from a measured error budget (docs/error_budget.md).
+
+    Each observed feature f gains an offset that the simulator cannot explain,
+    ``level_f (athlete_f z_af + cohort_f z_f)`` with z ~ N(0, 1): one per athlete (where the
+    sensor sits, how it is mounted, the day's drag, the athlete's force curve and mass) and one
+    shared by the cohort (integrator, pipeline conventions). ``athlete`` and ``cohort`` are sds
+    as fractions of the feature's typical value ``level_f`` (its median over the data), one per
+    entry of ``ModelSpec.features`` [-]; 0 for a feature with no offset.
+    """
+
+    athlete: tuple[float, ...]
+    cohort: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class ModelSpec:
-    """A validated model config (see ``models/*.toml``)."""
+    """A validated model config (see ``models/*.toml``). Hashable: it is a static argument of
+    the jitted simulator calls."""
 
     name: str
     preset: str
-    overrides: dict = field(default_factory=dict)
+    overrides: tuple[tuple[str, object], ...] = ()
     parameters: tuple[ParamSpec, ...] = ()
     features: tuple[str, ...] = ()
     likelihood: str = "student_t"
     nu: float = 5.0
     noise_prior: float = 1.0
-    discrepancy: float | None = None
+    discrepancy: Discrepancy | None = None
     n_drive: int = 16
     n_recovery: int = 16
     rate_bin_spm: float = 2.0
     source: str = ""
+
+    def __post_init__(self):
+        if isinstance(self.overrides, dict):  # accept a mapping, store it hashably
+            object.__setattr__(self, "overrides", tuple(sorted(self.overrides.items())))
 
     def param(self, name: str) -> ParamSpec:
         for p in self.parameters:
@@ -90,7 +119,7 @@ class ModelSpec:
         return tuple(p for p in self.parameters if p.level != "fixed")
 
     def base_params(self):
-        return preset(self.preset, **self.overrides)
+        return preset(self.preset, **dict(self.overrides))
 
     def as_dict(self) -> dict:
         """Plain data (for the posterior file's attributes)."""
@@ -118,10 +147,17 @@ class ModelSpec:
                 "family": self.likelihood,
                 "nu": self.nu,
                 "noise_prior": self.noise_prior,
-                **({} if self.discrepancy is None else {"discrepancy": self.discrepancy}),
+                **({} if self.discrepancy is None else {"discrepancy": self._budget()}),
             },
             "simulator": {"n_drive": self.n_drive, "n_recovery": self.n_recovery},
             "data": {"rate_bin_spm": self.rate_bin_spm},
+        }
+
+    def _budget(self) -> dict:
+        d = self.discrepancy
+        return {
+            level: dict(zip(self.features, getattr(d, level), strict=True))
+            for level in ("athlete", "cohort")
         }
 
 
@@ -187,9 +223,6 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         raise _err(source, "likelihood.family", f"{family!r} unknown", "use student_t or normal")
     nu = _number(lik, "nu", "likelihood.", source, positive=True, default=5.0)
     noise_prior = _number(lik, "noise_prior", "likelihood.", source, positive=True, default=1.0)
-    discrepancy = None
-    if "discrepancy" in lik:
-        discrepancy = _number(lik, "discrepancy", "likelihood.", source, positive=True)
     feats = lik.get("features")
     if not isinstance(feats, list) or not feats:
         raise _err(source, "likelihood.features", "must be a non-empty list of feature names")
@@ -201,6 +234,15 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
                 f"{f!r} is not a feature",
                 f"choose from {', '.join(OBSERVABLES)}",
             )
+
+    discrepancy = _discrepancy(lik, tuple(feats), source) if "discrepancy" in lik else None
+    if discrepancy is not None and family != "normal":
+        raise _err(
+            source,
+            "likelihood.family",
+            "a [likelihood.discrepancy] needs the normal family (its offsets are integrated out)",
+            'set family = "normal"',
+        )
 
     data = _table(d, "data", source)
     _unknown(data, {"rate_bin_spm"}, "data.", source)
@@ -286,6 +328,35 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         rate_bin_spm=rate_bin,
         source=source,
     )
+
+
+def _discrepancy(lik: dict, feats: tuple[str, ...], source) -> Discrepancy:
+    """``[likelihood.discrepancy]``: ``athlete`` and ``cohort`` tables of feature -> sd as a
+    fraction of the feature's typical value (features left out: 0)."""
+    key = "likelihood.discrepancy"
+    table = lik["discrepancy"]
+    if not isinstance(table, dict):
+        raise _err(
+            source,
+            key,
+            "must be a table with `athlete` and `cohort` tables of feature = fraction",
+            "see models/seed_hull_imu.toml and docs/error_budget.md",
+        )
+    _unknown(table, {"athlete", "cohort"}, key + ".", source)
+    out = {}
+    for level in ("athlete", "cohort"):
+        sub = table.get(level, {})
+        if not isinstance(sub, dict):
+            raise _err(source, f"{key}.{level}", "must be a table of feature = fraction")
+        _unknown(sub, set(feats), f"{key}.{level}.", source)
+        vals = []
+        for f in feats:
+            v = _number(sub, f, f"{key}.{level}.", source, default=0.0)
+            if v < 0:
+                raise _err(source, f"{key}.{level}.{f}", f"{v!r} must be >= 0")
+            vals.append(v)
+        out[level] = tuple(vals)
+    return Discrepancy(**out)
 
 
 def load_model_spec(path: str | Path) -> ModelSpec:

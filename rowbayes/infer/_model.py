@@ -53,6 +53,11 @@ class CohortData:
     pair_athlete : int array [pair]; pair_rate : float array [pair] [strokes/min].
     feature_scale : float array [feature]: a robust spread of each feature (median absolute
         deviation × 1.4826 over all strokes), the unit of the noise prior.
+    feature_level : float array [feature]: each feature's typical size (|median| over all
+        strokes), the unit of the discrepancy's budget.
+    pair_drive_fraction : float array [pair] or None: each pair's mean measured drive fraction
+        [-] (None without a ``drive_fraction`` column): where a model that infers the drive
+        fraction centres each pair's kinematics basis.
     kinematics : (key, KinematicsBasis [pair, ...]) or None: each pair's forcing and pitch,
         solved once by :func:`cohort_data` for the spec it was given (``key``). The model uses
         it when its spec has the same key and infers only drag and thrust parameters; else it
@@ -68,6 +73,8 @@ class CohortData:
     pair_athlete: np.ndarray
     pair_rate: np.ndarray
     feature_scale: np.ndarray
+    feature_level: np.ndarray
+    pair_drive_fraction: np.ndarray | None = None
     kinematics: tuple | None = None
 
     @property
@@ -112,6 +119,7 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     pairs, stroke_pair = np.unique(np.stack([stroke_athlete, bins], 1), axis=0, return_inverse=True)
     stroke_pair = stroke_pair.ravel()
     pair_rate = np.array([rate[stroke_pair == k].mean() for k in range(len(pairs))])
+    pair_drive = _pair_drive_fraction(table, stroke_pair, len(pairs))
     mask = np.isfinite(obs)
     empty = [f for f, m in zip(spec.features, mask.T, strict=True) if not m.any()]
     if empty:
@@ -124,6 +132,7 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     mad = 1.4826 * np.nanmedian(np.abs(obs - med), axis=0)
     scale = np.where(np.isfinite(mad) & (mad > 0), mad, np.nanstd(obs, axis=0))
     scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    level = np.where(np.abs(med) > 0, np.abs(med), scale)
     return CohortData(
         athlete_ids=tuple(str(i) for i in ids),
         features=tuple(spec.features),
@@ -134,8 +143,26 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
         pair_athlete=pairs[:, 0].astype(np.int32),
         pair_rate=pair_rate,
         feature_scale=scale,
-        kinematics=_pair_kinematics(pair_rate, spec),
+        feature_level=level,
+        pair_drive_fraction=pair_drive,
+        kinematics=_pair_kinematics(pair_rate, pair_drive, spec),
     )
+
+
+def _pair_drive_fraction(table, stroke_pair, n_pairs: int):
+    """Each pair's mean measured drive fraction [pair], or None without any. A pair none of
+    whose strokes has one takes the cohort's median."""
+    if "drive_fraction" not in table.columns:
+        return None
+    df = pd.to_numeric(table["drive_fraction"], errors="coerce").to_numpy(float)
+    df = np.where((df > 0.2) & (df < 0.8), df, np.nan)  # outside: a failed event, not rowing
+    if not np.isfinite(df).any():
+        return None
+    sums = np.bincount(stroke_pair, np.nan_to_num(df), minlength=n_pairs)
+    counts = np.bincount(stroke_pair, np.isfinite(df), minlength=n_pairs)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = sums / counts
+    return np.where(counts > 0, out, np.nanmedian(df))
 
 
 #: Natural value from its transformed value, and back, per config transform.
@@ -180,30 +207,47 @@ def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis
 
 
 #: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of
-#: their values (see :class:`rowbayes.sim.KinematicsBasis`): drag, blend and thrust level.
-_KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale"})
+#: their values (see :class:`rowbayes.sim.KinematicsBasis`): drag, blend and thrust level; and
+#: the drive fraction, to second order about each pair's measured one.
+_KINEMATICS_FREE = frozenset({"alpha", "beta", "recovery_blend", "thrust_scale", "drive_fraction"})
 
 
 def _kinematics_key(spec: ModelSpec) -> tuple | None:
     """What a pair's kinematics basis depends on in a spec, or None when the spec infers a
-    parameter that changes the kinematics otherwise (e.g. the drive fraction): no basis."""
+    parameter that changes the kinematics otherwise: no basis."""
     if any(ps.level != "fixed" and ps.name not in _KINEMATICS_FREE for ps in spec.parameters):
         return None
     fixed = tuple((ps.name, ps.value) for ps in spec.parameters if ps.level == "fixed")
-    overrides = tuple(sorted((k, repr(v)) for k, v in spec.overrides.items()))
-    return (spec.preset, overrides, spec.n_drive, spec.n_recovery, fixed)
+    overrides = tuple((k, repr(v)) for k, v in spec.overrides)
+    return (
+        spec.preset,
+        overrides,
+        spec.n_drive,
+        spec.n_recovery,
+        fixed,
+        _infers_drive(spec),
+    )
 
 
-def _pair_kinematics(pair_rate: np.ndarray, spec: ModelSpec) -> tuple | None:
+def _infers_drive(spec: ModelSpec) -> bool:
+    return any(ps.name == "drive_fraction" and ps.level != "fixed" for ps in spec.parameters)
+
+
+def _pair_kinematics(pair_rate: np.ndarray, pair_drive, spec: ModelSpec) -> tuple | None:
     """(key, kinematics basis of every pair [pair, ...]), or None (see
     :func:`_kinematics_key`). Solved eagerly, once per data set: the model then never
-    re-solves the pitch (the same strokes, a gradient about half as costly)."""
+    re-solves the pitch in its gradient."""
     key = _kinematics_key(spec)
     if key is None:
         return None
     fixed = {ps.name: ps.value for ps in spec.parameters if ps.level == "fixed"}
     q = _params_at(fixed, float(pair_rate[0]), spec)
-    return key, _pair_basis(q, jnp.asarray(pair_rate), spec.n_drive, spec.n_recovery)
+    infers = _infers_drive(spec)
+    drive = jnp.full_like(jnp.asarray(pair_rate), q.drive_fraction)
+    if infers and pair_drive is not None:  # expand about what each pair measured
+        drive = jnp.asarray(pair_drive)
+    rates = jnp.asarray(pair_rate)
+    return key, _pair_basis(q, rates, drive, spec.n_drive, spec.n_recovery, infers)
 
 
 def _basis_for(data: CohortData, spec: ModelSpec) -> KinematicsBasis | None:
@@ -214,13 +258,15 @@ def _basis_for(data: CohortData, spec: ModelSpec) -> KinematicsBasis | None:
     return data.kinematics[1]
 
 
-@partial(jax.jit, static_argnums=(2, 3))
-def _pair_basis(q, rates, n_drive: int, n_recovery: int) -> KinematicsBasis:
-    def one(rate):
-        p = replace(q, stroke_rate_spm=rate)
-        return kinematics_basis(p, n_drive=n_drive, n_recovery=n_recovery)
+@partial(jax.jit, static_argnums=(3, 4, 5))
+def _pair_basis(q, rates, drive, n_drive: int, n_recovery: int, derivative: bool):
+    def one(rate, d):
+        p = replace(q, stroke_rate_spm=rate, drive_fraction=d)
+        return kinematics_basis(
+            p, n_drive=n_drive, n_recovery=n_recovery, drive_derivative=derivative
+        )
 
-    return jax.vmap(one)(rates)
+    return jax.vmap(one)(rates, drive)
 
 
 def param_values(spec: ModelSpec, n_athletes: int) -> dict:
@@ -296,21 +342,33 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     :func:`observation_model`). Masked cells (features a sensor set does not provide)
     contribute nothing.
 
-    With ``likelihood.discrepancy = d`` in the config, μ gains a per-(athlete, feature) offset
-    δ_af = ρ_f σ_f z_af, z_af ~ N(0, 1), ρ_f ~ HalfNormal(d): what the simulator cannot say
-    about one athlete's session (sensor mounting and offsets, rigging, technique the model
-    lacks), in units of the per-stroke noise σ_f. The recorded ``mu_pair`` includes it.
+    With ``[likelihood.discrepancy]`` in the config (Normal family), μ gains the offsets of a
+    measured error budget (:class:`~rowbayes.infer.Discrepancy`): per athlete δ_af ~ N(0, s_f²)
+    and shared c_f = L_f b_f z_f, z_f ~ N(0, 1), with s_f = L_f a_f, L_f the feature's typical
+    value and a_f, b_f the budget's fractions. What the simulator cannot say about a session
+    (where the sensor sits, the day's drag, the athlete's force curve) then widens the
+    parameters it would otherwise bias. When conditioning, δ is integrated out exactly
+    (:func:`_offset_marginal`): sampled, each δ_af would be pinned by the athlete's strokes to
+    a thin ridge along the parameters it trades with, and NUTS would crawl along it. The
+    recorded ``mu_pair`` then includes c and δ's conditional mean given the parameters.
     """
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
     basis = _basis_for(data, spec)
-    mu_pair = _pair_features(pair_values, jnp.asarray(data.pair_rate), basis, _Static(spec))
+    mu_pair = _pair_features(pair_values, jnp.asarray(data.pair_rate), basis, spec)
     tau = _noise(data, spec)
     if spec.discrepancy is not None:
-        mu_pair = mu_pair + _discrepancy(data, spec, tau)[data.pair_athlete]
+        mu_pair = mu_pair + _cohort_offset(data, spec)
     # Materialise the pair predictions: without the barrier XLA fuses the features' last
     # operations into the per-stroke likelihood and recomputes them for every stroke.
     mu_pair = jax.lax.optimization_barrier(mu_pair)
+    if spec.discrepancy is not None and obs is not None:
+        log_p, delta = _offset_marginal(data, spec, mu_pair, tau, obs)
+        numpyro.factor("obs_marginal", log_p)
+        numpyro.deterministic("mu_pair", mu_pair + delta[data.pair_athlete])
+        return
+    if spec.discrepancy is not None:  # generative: draw each session's offsets
+        mu_pair = mu_pair + _athlete_offset(data, spec)[data.pair_athlete]
     numpyro.deterministic("mu_pair", mu_pair)
     lik = observation_model(data, spec, mu_pair, tau)
     with (
@@ -321,25 +379,46 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         numpyro.sample("obs", lik, obs=obs)
 
 
-class _Static:
-    """A static jit argument compared by identity (a ModelSpec holds a dict: unhashable)."""
+def _offset_sd(data: CohortData, spec: ModelSpec):
+    """s_f = L_f a_f [feature]: the sd of one athlete's offset of each feature."""
+    return jnp.asarray(data.feature_level) * jnp.asarray(spec.discrepancy.athlete)
 
-    def __init__(self, value):
-        self.value = value
 
-    def __hash__(self):
-        return id(self.value)
+def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
+    """log p(obs | μ, σ) with each athlete's offsets δ_af ~ N(0, s_f²) integrated out, and
+    E[δ | obs, μ, σ] [athlete, feature].
 
-    def __eq__(self, other):
-        return isinstance(other, _Static) and other.value is self.value
+    An athlete's n strokes of feature f, residuals r_i = y_i − μ_i, are jointly normal with
+    covariance σ² I + s² 1 1ᵀ: log p = −½ [(Σr² − k (Σr)²) / σ² + (n − 1) log σ²
+    + log(σ² + n s²) + n log 2π] with k = s² / (σ² + n s²), and E[δ] = k Σr.
+    """
+    sigma2 = _noise_sd(data, tau) ** 2
+    s2 = _offset_sd(data, spec) ** 2
+    mask = jnp.asarray(data.mask)
+    r = jnp.where(mask, jnp.asarray(obs) - mu_pair[jnp.asarray(data.stroke_pair)], 0.0)
+    seg = partial(
+        jax.ops.segment_sum,
+        segment_ids=jnp.asarray(data.stroke_athlete),
+        num_segments=data.n_athletes,
+    )
+    s1, sq, n = seg(r), seg(r**2), seg(mask.astype(r.dtype))
+    denom = sigma2 + n * s2
+    k = s2 / denom
+    log_p = -0.5 * (
+        (sq - k * s1**2) / sigma2
+        + (n - 1.0) * jnp.log(sigma2)
+        + jnp.log(denom)
+        + n * jnp.log(2.0 * jnp.pi)
+    )
+    # an (athlete, feature) with no observed stroke contributes nothing
+    return jnp.sum(jnp.where(n > 0, log_p, 0.0)), k * s1
 
 
 @partial(jax.jit, static_argnums=3)
 def _pair_features(pair_values, rates, basis, spec):
     """Every (athlete, rate bin) pair's predicted features [pair, feature]. Jitted so that the
-    traces of one fit (the gradient's, every draw's sites) share one trace of the simulator:
-    tracing the chains' program 1.28 → 1.09–1.14 s on the seed cohort."""
-    return jax.vmap(lambda vals, r, b: predict_features(vals, r, spec.value, b))(
+    traces of one fit (the gradient's, every draw's sites) share one trace of the simulator."""
+    return jax.vmap(lambda vals, r, b: predict_features(vals, r, spec, b))(
         pair_values, rates, basis
     )
 
@@ -357,18 +436,23 @@ def _noise_sd(data: CohortData, tau):
     return tau * jnp.asarray(data.feature_scale).reshape((1,) * (tau.ndim - 1) + (-1,))
 
 
-def _discrepancy(data: CohortData, spec: ModelSpec, tau):
-    """Sample the per-(athlete, feature) offsets δ [athlete, feature] (inside a model): ρ_f
-    stroke-noise sds times z ~ N(0, 1). Non-centred: the offsets (ρ ≈ 0.1–0.2 on the seed
-    cohort) are small next to what an athlete's ~20 strokes pin down (≈ 0.23 sd)."""
+def _cohort_offset(data: CohortData, spec: ModelSpec):
+    """Sample the cohort-wide offsets c_f = L_f b_f z_f [feature] (inside a model)."""
+    c = jnp.asarray(data.feature_level) * jnp.asarray(spec.discrepancy.cohort)
     with numpyro.plate("feature", len(data.features)):
-        rho = _spread("discrepancy", spec.discrepancy)
+        z = numpyro.sample("discrepancy_cohort_z", dist.Normal(0.0, 1.0))
+    return z * c
+
+
+def _athlete_offset(data: CohortData, spec: ModelSpec):
+    """Sample each athlete's offsets δ_af = s_f z_af [athlete, feature] (inside a model; the
+    fit integrates them out instead, see :func:`_offset_marginal`)."""
     with (
         numpyro.plate("athlete_offset", data.n_athletes, dim=-2),  # "athlete" is dim -1
         numpyro.plate("feature", len(data.features), dim=-1),
     ):
         z = numpyro.sample("discrepancy_z", dist.Normal(0.0, 1.0))
-    return z * (rho * _noise_sd(data, tau))[None, :]
+    return z * _offset_sd(data, spec)
 
 
 @dataclass(frozen=True)
@@ -398,11 +482,12 @@ class PriorDraws:
 
 
 def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
-    """The model's sample statements without the simulator or the likelihood."""
+    """The fitted model's sample statements without the simulator or the likelihood (the
+    athletes' offsets are integrated out in the fit, so they are not among them)."""
     param_values(spec, data.n_athletes)
-    tau = _noise(data, spec)
+    _noise(data, spec)
     if spec.discrepancy is not None:
-        _discrepancy(data, spec, tau)
+        _cohort_offset(data, spec)
 
 
 def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraws:

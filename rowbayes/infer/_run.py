@@ -38,14 +38,13 @@ class Fit:
 
 
 def parameter_names(spec: ModelSpec) -> list[str]:
-    """Posterior variables a user reads: per-athlete parameters, then population ones (and
-    the discrepancy's per-feature scale, when the model has one)."""
+    """Posterior variables a user reads: per-athlete parameters, then population ones."""
     per = [p.name for p in spec.parameters if p.level == "athlete"]
     pooled = [p.name for p in spec.parameters if p.level == "pooled"]
     hyper = [
         f"{p.name}_{k}" for p in spec.parameters if p.level == "athlete" for k in ("loc", "scale")
     ]
-    return per + pooled + hyper + (["discrepancy"] if spec.discrepancy is not None else [])
+    return per + pooled + hyper
 
 
 def _dims(spec: ModelSpec) -> dict:
@@ -53,8 +52,7 @@ def _dims(spec: ModelSpec) -> dict:
         "obs": ["stroke", "feature"],
         "noise": ["feature"],
         "mu_pair": ["pair", "feature"],
-        "discrepancy": ["feature"],
-        "discrepancy_w": ["feature"],
+        "discrepancy_cohort_z": ["feature"],
         "discrepancy_z": ["athlete", "feature"],
     }
     for p in spec.parameters:

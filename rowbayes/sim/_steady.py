@@ -324,60 +324,108 @@ def _kinematics(p: Params, n_drive: int, n_recovery: int, model: Model) -> Kinem
 
 
 class KinematicsBasis(eqx.Module):
-    """Kinematics at every recovery blend and thrust level of one stroke timing, exactly.
+    """Kinematics at every recovery blend and thrust level of one stroke timing, exactly, and
+    near one drive fraction to first order.
 
     The thrust is linear in the peak force (:func:`~rowbayes.sim.thrust_scale`), the slide
     affine in the recovery blend, and the periodic pitch (a linear system driven by the slide)
     affine in the slide, so the kinematics at blend w are ``base + w · delta`` with ``base``
     solved at w = 0 and ``delta`` the change to w = 1, and the thrust scales with the peak
-    force. Made by :func:`kinematics_basis`; batch it over leading axes like Params.
+    force. With ``drive_derivative=True`` (:func:`kinematics_basis`) the basis also holds the
+    first and second derivatives of ``base`` and ``delta`` in the drive fraction δ at its δ₀
+    (central differences over ±0.03), and :meth:`at` adds their Taylor terms: a drive
+    fraction within a few hundredths of δ₀ costs no pitch solve either (features within
+    0.05 % of a direct solve at δ₀ ± 0.04 on the seed preset). Batch it over leading axes like
+    Params.
     """
 
     base: Kinematics
     delta: Kinematics
     peak_force: jax.Array  # thrust_scale(p) [N] of the Params the basis was solved for
+    drive0: jax.Array  # δ₀ [-], the drive fraction the basis was solved at
+    d_base: Kinematics | None = None  # ∂base/∂δ at δ₀
+    d_delta: Kinematics | None = None  # ∂delta/∂δ at δ₀
+    d2_base: Kinematics | None = None  # ½ ∂²base/∂δ² at δ₀
+    d2_delta: Kinematics | None = None  # ½ ∂²delta/∂δ² at δ₀
 
     def at(self, p: Params) -> Kinematics:
         """The kinematics of ``p``, which must differ from the basis' Params only in α, β,
-        k_drag, the recovery blend and the peak force (these are not checked)."""
+        k_drag, the recovery blend, the peak force and, if the basis has its derivatives, the
+        drive fraction (none of this is checked)."""
         w = p.recovery_blend
-        scale = thrust_scale(p) / self.peak_force
-        b, d = self.base, self.delta
-
-        def at_w(x, dx):
-            return x + w * dx
-
+        k = jax.tree.map(lambda b, d: b + w * d, self.base, self.delta)
+        if self.d_base is None:
+            scale = thrust_scale(p) / self.peak_force
+        else:  # the thrust's change with δ is in d_base (an impulse norm's too)
+            scale = thrust_scale(replace(p, drive_fraction=self.drive0)) / self.peak_force
+            e = p.drive_fraction - self.drive0
+            k = jax.tree.map(
+                lambda x, b1, d1, b2, d2: x + e * (b1 + w * d1) + e * e * (b2 + w * d2),
+                k,
+                self.d_base,
+                self.d_delta,
+                self.d2_base,
+                self.d2_delta,
+            )
         return Kinematics(
-            h=b.h,
-            thrust=tuple(scale * F for F in b.thrust),
-            slide_acc=tuple(map(at_w, b.slide_acc, d.slide_acc)),
-            slide=at_w(b.slide, d.slide),
-            slide_vel=at_w(b.slide_vel, d.slide_vel),
-            theta=tuple(map(at_w, b.theta, d.theta)),
-            omega=tuple(map(at_w, b.omega, d.omega)),
-            theta_nodes=at_w(b.theta_nodes, d.theta_nodes),
-            omega_nodes=at_w(b.omega_nodes, d.omega_nodes),
+            h=k.h,
+            thrust=tuple(scale * F for F in k.thrust),
+            slide_acc=k.slide_acc,
+            slide=k.slide,
+            slide_vel=k.slide_vel,
+            theta=k.theta,
+            omega=k.omega,
+            theta_nodes=k.theta_nodes,
+            omega_nodes=k.omega_nodes,
         )
 
 
 def kinematics_basis(
-    p: Params, *, n_drive: int = 32, n_recovery: int = 32, model: Model = "multibody"
+    p: Params,
+    *,
+    n_drive: int = 32,
+    n_recovery: int = 32,
+    model: Model = "multibody",
+    drive_derivative: bool = False,
 ) -> KinematicsBasis:
     """The :class:`KinematicsBasis` of ``p``'s stroke timing, thrust shape and hull (two
-    pitch solves, at recovery blend 0 and 1). Written for one boat; batch with ``jax.vmap``."""
+    pitch solves, at recovery blend 0 and 1; with ``drive_derivative``, four more at δ₀ ± 0.03
+    for the drive fraction's Taylor terms). Written for one boat; batch with ``jax.vmap``."""
     check_model(model)
-    return _basis(p, n_drive, n_recovery, model)
+    return _basis(p, n_drive, n_recovery, model, drive_derivative)
 
 
-@partial(jax.jit, static_argnums=(1, 2, 3))
-def _basis(p: Params, n_drive: int, n_recovery: int, model: Model) -> KinematicsBasis:
-    # both blends in one vectorized solve: one copy of the kinematics to compile, not two
-    k = jax.vmap(lambda w: _kinematics(replace(p, recovery_blend=w), n_drive, n_recovery, model))(
-        jnp.array([0.0, 1.0])
-    )
-    k0 = jax.tree.map(lambda a: a[0], k)
-    delta = jax.tree.map(lambda a: a[1] - a[0], k)
-    return KinematicsBasis(k0, delta, jnp.asarray(thrust_scale(p)))
+@partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _basis(
+    p: Params, n_drive: int, n_recovery: int, model: Model, drive_derivative: bool
+) -> KinematicsBasis:
+    def both(d):  # both blends in one vectorized solve: one copy of the kinematics to compile
+        return jax.vmap(
+            lambda w: _kinematics(
+                replace(p, recovery_blend=w, drive_fraction=d), n_drive, n_recovery, model
+            )
+        )(jnp.array([0.0, 1.0]))
+
+    d0 = jnp.asarray(p.drive_fraction, dtype=float)
+
+    def split(t):
+        return jax.tree.map(lambda a: a[0], t), jax.tree.map(lambda a: a[1] - a[0], t)
+
+    if not drive_derivative:
+        k0, delta = split(both(d0))
+        return KinematicsBasis(k0, delta, jnp.asarray(thrust_scale(p)), d0)
+    h = _DRIVE_STEP
+    lo, mid, hi = (split(k) for k in _unstack(jax.vmap(both)(d0 + jnp.array([-h, 0.0, h]))))
+    d1 = jax.tree.map(lambda a, b: (b - a) / (2 * h), lo, hi)
+    d2 = jax.tree.map(lambda a, m, b: (a - 2 * m + b) / (2 * h * h), lo, mid, hi)
+    return KinematicsBasis(*mid, jnp.asarray(thrust_scale(p)), d0, d1[0], d1[1], d2[0], d2[1])
+
+
+_DRIVE_STEP = 0.03  # central-difference half-width in the drive fraction [-]
+
+
+def _unstack(tree, n: int = 3):
+    return [jax.tree.map(lambda a, i=i: a[i], tree) for i in range(n)]
 
 
 def _surge_coefficients(kin: Kinematics, p: Params, model: Model):
