@@ -2,6 +2,7 @@
 diagnostics."""
 
 from ._checks import predictive_checks as predictive_checks
+from ._config import Discrepancy as Discrepancy
 from ._config import ModelSpec as ModelSpec
 from ._config import load_model_spec as load_model_spec
 from ._config import parse_model_spec as parse_model_spec
@@ -26,3 +27,6 @@ from ._run import fit_table as fit_table
 from ._run import parameter_names as parameter_names
 from ._sysid import SysIdEstimate as SysIdEstimate
 from ._sysid import fit_sysid as fit_sysid
+from ._verdict import ERROR_BUDGET as ERROR_BUDGET
+from ._verdict import VERDICTS as VERDICTS
+from ._verdict import identifiability as identifiability

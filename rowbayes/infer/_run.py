@@ -20,6 +20,7 @@ from ._fit import fit_nuts, fit_svi
 from ._model import CohortData, PriorDraws, cohort_data, population_sd, prior_draws
 from ._posterior import to_datatree_from_samples
 from ._sysid import fit_sysid
+from ._verdict import identifiability
 
 __all__ = ["Fit", "fit_table", "parameter_names", "METHODS"]
 
@@ -162,7 +163,26 @@ def fit_table(
         population_sd=pop_sd,
         diagnostics=diagnostics,
     )
+    verdicts = identifiability(tree, data, spec)
+    _add_verdicts(tree, verdicts)
+    summary = summary.merge(
+        verdicts[["parameter", "athlete", "verdict"]], on=["parameter", "athlete"], how="left"
+    )
+    summary["verdict"] = summary["verdict"].fillna("")
     return Fit(tree, gate, summary, data)
+
+
+def _add_verdicts(tree, verdicts: pd.DataFrame) -> None:
+    """An ``identifiability`` group: each per-athlete parameter's verdict and its numbers
+    [parameter, athlete] (see :func:`rowbayes.infer.identifiability`)."""
+    import xarray as xr
+
+    if verdicts.empty:
+        return
+    ds = xr.Dataset.from_dataframe(verdicts.set_index(["parameter", "athlete"]))
+    for name in ("verdict", "reason"):
+        ds[name] = ds[name].astype(str)
+    tree["identifiability"] = ds
 
 
 def _add_prior(tree, data: CohortData, prior: PriorDraws, dims: dict) -> None:

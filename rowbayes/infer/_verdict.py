@@ -1,0 +1,192 @@
+"""What the data can tell: an identifiability verdict per parameter and athlete.
+
+Every fit gets one, stored in the posterior file (group ``identifiability``) and in the summary
+(column ``verdict``); ranking, lineups and reports read it. The verdicts, in the order they are
+tested:
+
+- ``fragile``: a feature bias of the size of the measured error budget
+  (:data:`rowbayes.infer.ERROR_BUDGET`, docs/error_budget.md), less what the model's own
+  ``[likelihood.discrepancy]`` already allows for, would move the posterior mean by more than
+  one posterior sd — the answer rests on the simulator being right to within what real
+  sessions are known to miss;
+- ``prior``: the posterior sd is at least 0.8 of the prior's (on the parameter's sampling
+  scale: log α, not α): the strokes taught little;
+- ``weak``: at least 0.5 of the prior's, or at least 0.9 of the population's (the athlete is
+  known through the cohort, not their own strokes);
+- ``identified``: otherwise.
+
+All comparisons are on the transformed (log / logit / linear) scale, where the priors are
+normal: on the natural scale a log-normal's sd is dominated by its tail.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from ._config import ModelSpec
+from ._model import CohortData, _basis_for, _forward, _inverse, predict_features
+
+__all__ = ["VERDICTS", "ERROR_BUDGET", "identifiability"]
+
+VERDICTS = ("identified", "weak", "prior", "fragile")
+
+#: Measured error budget (docs/error_budget.md): per feature, the sd of what real sessions move
+#: it by and the simulator does not know, as a fraction of its typical value, per athlete
+#: (sensor position and mounting, drag, force curve, crew mass) and cohort-wide (integrator,
+#: pipeline conventions). The shipped configs' ``[likelihood.discrepancy]`` use these values.
+ERROR_BUDGET = {
+    "recovery_pitch_rate_rms": (0.018, 0.015),
+    "recovery_pitch_rms": (0.009, 0.01),
+    "recovery_pitch_p2p": (0.02, 0.015),
+    "check_area": (0.12, 0.06),
+    "recovery_speed_loss": (0.065, 0.03),
+    "acc_rms": (0.06, 0.03),
+    "jerk_rms": (0.05, 0.05),
+    "drive_fraction": (0.03, 0.02),
+    "gps_speed": (0.02, 0.01),
+}
+
+_PRIOR_RATIO = 0.8
+_WEAK_RATIO = 0.5
+_POPULATION_RATIO = 0.9
+
+
+def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
+    """The verdict of every per-athlete parameter for every athlete.
+
+    Columns: ``parameter``, ``athlete``, ``verdict``, ``sd_ratio`` (posterior / prior sd on
+    the sampling scale), ``population_ratio`` (posterior sd / the fitted population's sd),
+    ``budget_shift`` (the largest move of the posterior mean, in posterior sds, that a bias of
+    one feature causes, by a linearisation: Δu = Σ Jᵀ Λ b with Σ the athlete's posterior
+    covariance, J the features' Jacobian, Λ each feature's precision for the athlete's mean
+    stroke and b the budget's bias beyond the model's own discrepancy), and ``reason``.
+    """
+    post = tree["posterior"].to_dataset()
+    athlete = [p for p in spec.parameters if p.level == "athlete" and p.name in post]
+    if not athlete:
+        return pd.DataFrame(columns=_COLUMNS)
+    u = {
+        p.name: np.asarray(_forward(p.transform, post[p.name].values), dtype=float).reshape(
+            -1, data.n_athletes
+        )
+        for p in athlete
+    }
+    names = [p.name for p in athlete]
+    draws = np.stack([u[n] for n in names], axis=-1)  # [draw, athlete, param]
+    sd = draws.std(axis=0)
+    prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in athlete])
+    pop_sd = _population_sd(post, athlete)
+    shift = _budget_shift(post, data, spec, athlete, draws)
+
+    rows = []
+    for a, aid in enumerate(data.athlete_ids):
+        for i, p in enumerate(athlete):
+            ratio = sd[a, i] / prior_sd[i]
+            pop = sd[a, i] / pop_sd[i] if pop_sd[i] > 0 else np.nan
+            verdict, reason = _verdict(ratio, pop, shift[a, i])
+            rows.append((p.name, aid, verdict, ratio, pop, shift[a, i], reason))
+    return pd.DataFrame(rows, columns=_COLUMNS)
+
+
+_COLUMNS = [
+    "parameter",
+    "athlete",
+    "verdict",
+    "sd_ratio",
+    "population_ratio",
+    "budget_shift",
+    "reason",
+]
+
+
+def _verdict(ratio: float, pop: float, shift: float) -> tuple[str, str]:
+    if shift > 1.0:
+        return "fragile", (
+            f"a feature bias within the error budget moves it {shift:.1f} posterior sd"
+        )
+    if ratio >= _PRIOR_RATIO:
+        return "prior", f"posterior sd {ratio:.2f} of the prior's: the strokes say little"
+    if ratio >= _WEAK_RATIO:
+        return "weak", f"posterior sd {ratio:.2f} of the prior's"
+    if pop >= _POPULATION_RATIO:
+        return "weak", f"posterior sd {pop:.2f} of the population's: known through the cohort"
+    return "identified", f"posterior sd {ratio:.2f} of the prior's"
+
+
+def _population_sd(post, athlete) -> np.ndarray:
+    """The fitted population's sd of each parameter on its sampling scale: the posterior mean
+    of sqrt(scale²), with the hierarchical location's own spread added."""
+    out = []
+    for p in athlete:
+        loc, scale = post.get(f"{p.name}_loc"), post.get(f"{p.name}_scale")
+        if loc is None or scale is None:
+            out.append(np.nan)
+            continue
+        out.append(float(np.sqrt(np.mean(scale.values**2) + np.var(loc.values))))
+    return np.array(out)
+
+
+def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws) -> np.ndarray:
+    """[athlete, param]: max over features of |Δu| / sd for a budget-sized bias (see
+    :func:`identifiability`)."""
+    level = np.asarray(data.feature_level)
+    budget = np.array([np.hypot(*ERROR_BUDGET.get(f, (0.0, 0.0))) for f in data.features])
+    modelled = np.zeros(len(data.features))
+    if spec.discrepancy is not None:
+        modelled = np.hypot(spec.discrepancy.athlete, spec.discrepancy.cohort)
+    bias = np.sqrt(np.maximum(budget**2 - modelled**2, 0.0)) * level  # [feature]
+    if "noise" in post:
+        sigma = post["noise"].values.reshape(-1, len(data.features)).mean(0) * data.feature_scale
+    else:
+        sigma = np.asarray(data.feature_scale)
+    offset = np.zeros(len(data.features))
+    if spec.discrepancy is not None:
+        offset = level * np.asarray(spec.discrepancy.athlete)
+    fixed = {p.name: p.value for p in spec.parameters if p.level == "fixed"}
+    pooled = {
+        p.name: float(np.mean(post[p.name].values))
+        for p in spec.parameters
+        if p.level == "pooled" and p.name in post
+    }
+    mean_u = draws.mean(axis=0)  # [athlete, param]
+    basis = _basis_for(data, spec)
+    jac = _jacobians(mean_u, data, spec, tuple(athlete), fixed | pooled, basis)  # [pair, f, p]
+    out = np.zeros(mean_u.shape)
+    for a in range(data.n_athletes):
+        strokes = data.stroke_athlete == a
+        pairs = np.flatnonzero(data.pair_athlete == a)
+        if not strokes.any() or pairs.size == 0:
+            continue
+        weight = np.array([np.count_nonzero(data.stroke_pair == k) for k in pairs], float)
+        J = np.tensordot(weight / weight.sum(), jac[pairs], axes=1)  # [feature, param]
+        n = data.mask[strokes].sum(axis=0)
+        prec = np.where(n > 0, 1.0 / (sigma**2 / np.maximum(n, 1) + offset**2), 0.0)
+        cov = np.atleast_2d(np.cov(draws[:, a, :], rowvar=False))
+        du = cov @ (J.T * (prec * bias))  # [param, feature]: one feature biased at a time
+        out[a] = np.max(np.abs(du), axis=1) / np.sqrt(np.diag(cov))
+    return out
+
+
+def _jacobians(mean_u, data, spec, athlete, fixed, basis) -> np.ndarray:
+    """∂ features / ∂ u at each pair's athlete's posterior mean [pair, feature, param]."""
+    u_pair = jnp.asarray(mean_u[data.pair_athlete])
+    return np.asarray(
+        _pair_jacobians(u_pair, jnp.asarray(data.pair_rate), basis, spec, athlete, fixed)
+    )
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def _pair_jacobians(u_pair, rates, basis, spec, athlete, fixed):
+    def features(u, rate, b):
+        values = {p.name: _inverse(p.transform, u[i]) for i, p in enumerate(athlete)}
+        return predict_features(values | fixed, rate, spec, b)
+
+    jac = jax.jacfwd(features)
+    if basis is None:
+        return jax.vmap(lambda u, r: jac(u, r, None))(u_pair, rates)
+    return jax.vmap(jac)(u_pair, rates, basis)
