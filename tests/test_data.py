@@ -19,5 +19,14 @@ def test_synthetic_session_regenerates():
     np.testing.assert_allclose(shipped.to_numpy(), fresh.to_numpy(), atol=2e-6)
 
 
-def test_real_sample_keeps_its_licence():
-    assert (DATA / "rowingdata" / "LICENSE").read_text().startswith("MIT")
+def test_real_samples_are_unchanged_licensed_copies():
+    """data/rowingdata/ holds files of the rowingdata package, byte for byte the copies under
+    tests/data/rowingdata/ (whose README records their source), with the same MIT licence."""
+    here, source = DATA / "rowingdata", Path(__file__).parent / "data" / "rowingdata"
+    licence = (here / "LICENSE").read_text()
+    assert licence.startswith("MIT License") and "Sander Roosendaal" in licence
+    assert licence == (source / "LICENSE").read_text()
+    samples = sorted(p.name for p in here.iterdir() if p.name != "LICENSE")
+    assert "quiske_per_stroke_new.csv" in samples  # what `rowbayes demo` analyses
+    for name in samples:
+        assert (here / name).read_bytes() == (source / name).read_bytes(), name

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import seed_listing as seed
 
 from rowbayes.features import (
     FEATURES,
@@ -177,13 +178,49 @@ def _strokeset(n, rng):
     )
 
 
-def test_features_table_and_disturbance_index():
+def test_features_table_shapes():
     rng = np.random.default_rng(0)
     tab = features_table(_strokeset(40, rng))
     assert set(tab) == set(FEATURES) and all(v.shape == (40,) for v in tab.values())
-    dri = disturbance_index(tab)
-    assert dri.shape == (40,) and abs(dri.mean()) < 1e-12
-    # the listing's pitfall: z-scored within one athlete, every athlete's mean is zero
-    assert abs(disturbance_index({k: v[:20] for k, v in tab.items()}).mean()) < 1e-12
     empty = features_table(_strokeset(0, rng))
     assert all(v.shape == (0,) for v in empty.values())
+
+
+def test_disturbance_index_reference_value():
+    """Three strokes worked by hand. Components z-scored with the population sd: [0, 1, 2] and
+    [1, 2, 3] give z = [-a, 0, a] with a = sqrt(3/2), [2, 1, 0] gives [a, 0, -a] (cancelling the
+    first at equal weight 0.35), and [0, 0, 3] gives [-1, -1, 2] / sqrt(2)."""
+    tab = {
+        "recovery_pitch_rate_rms": np.array([0.0, 1.0, 2.0]),
+        "recovery_pitch_rms": np.array([2.0, 1.0, 0.0]),
+        "pitch_rate_hf_energy": np.array([0.0, 0.0, 3.0]),
+        "recovery_speed_loss": np.array([1.0, 2.0, 3.0]),
+        "acc_rms": np.array([5.0, -7.0, 100.0]),  # not a component: no effect
+    }
+    a = np.sqrt(1.5)
+    want = 0.15 * (np.array([-1.0, -1.0, 2.0]) / np.sqrt(2.0) + np.array([-a, 0.0, a]))
+    np.testing.assert_allclose(disturbance_index(tab), want, rtol=1e-12)
+
+
+def test_disturbance_index_is_the_listings_and_unit_free():
+    rng = np.random.default_rng(1)
+    tab = features_table(_strokeset(40, rng))
+    dri = disturbance_index(tab)
+    # The listing's arithmetic (its own components, same z-scoring and weights), fed ours.
+    listing = seed.disturbance_risk_index(
+        {
+            "a_jerk_rms": tab["recovery_pitch_rate_rms"],
+            "pitch_rms": tab["recovery_pitch_rms"],
+            "hi_freq_energy": tab["pitch_rate_hf_energy"],
+            "gyro_hi_energy": tab["recovery_speed_loss"],
+        }
+    )
+    np.testing.assert_allclose(dri, listing, rtol=1e-9, atol=1e-9)
+    # Units do not matter: any positive scale and offset of a component leaves it unchanged.
+    rescaled = {k: 1e3 * v - 7.0 for k, v in tab.items()}
+    np.testing.assert_allclose(disturbance_index(rescaled), dri, rtol=1e-9, atol=1e-12)
+    # Z-score a whole cohort, not one athlete (alone, every athlete's mean index is 0): an
+    # athlete whose components are all one sd higher ranks above by the weights' sum (1) times
+    # that shift in the pooled sd, sqrt(1 + 1/4) sd.
+    cohort = disturbance_index({k: np.concatenate([v, v + np.std(v)]) for k, v in tab.items()})
+    np.testing.assert_allclose(cohort[40:].mean() - cohort[:40].mean(), 1 / np.sqrt(1.25))

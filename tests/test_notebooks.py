@@ -8,11 +8,22 @@ from pathlib import Path
 import jupytext
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.py"))
+NOTEBOOK_DIR = Path(__file__).parents[1] / "notebooks"
+NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.py"))
 
 
-def test_there_are_notebooks():
-    assert NOTEBOOKS
+def test_every_notebook_is_run_here():
+    """Nothing in notebooks/ escapes test_notebook_runs (an .ipynb or another format would), and
+    each notebook is a percent-format script that honours the small settings it is run with."""
+    files = sorted(
+        p for p in NOTEBOOK_DIR.iterdir() if not p.name.startswith(".") and p.name != "__pycache__"
+    )
+    assert files, "notebooks/ is empty"
+    assert files == NOTEBOOKS, f"not run by the tests: {sorted(set(files) - set(NOTEBOOKS))}"
+    for path in NOTEBOOKS:
+        text = path.read_text()
+        assert "format_name: percent" in text, path.name
+        assert "ROWBAYES_QUICK" in text, f"{path.name} ignores ROWBAYES_QUICK"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)

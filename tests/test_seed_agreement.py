@@ -54,11 +54,19 @@ def pair(request):
     return mp, ref, ours
 
 
+def _rounding(n_steps: int, scale: float) -> float:
+    """Bound on two float64 runs of one scheme that differ only in rounding: one rounding error
+    per step, accumulated linearly, with a 10x margin for reordered operations (the measured
+    difference is below 5e-15 of the signal's maximum over 1500 steps)."""
+    return 10 * n_steps * np.finfo(float).eps * scale
+
+
 def test_multibody_trajectory_matches_the_listing(pair):
     _, ref, ours = pair
+    n_steps = ref["t"].size - 1
     for name in ("v", "theta", "omega", "s", "s_dot", "s_ddot", "F_thrust", "F_drag"):
-        scale = np.max(np.abs(ref[name]))
-        np.testing.assert_allclose(getattr(ours, name), ref[name], atol=1e-6 * scale, err_msg=name)
+        atol = _rounding(n_steps, np.max(np.abs(ref[name])))
+        np.testing.assert_allclose(getattr(ours, name), ref[name], rtol=0, atol=atol, err_msg=name)
 
 
 def test_seed_imu_convention_matches_the_listing(pair):
@@ -90,7 +98,9 @@ def test_baseline_matches_the_listing():
         beta_b=bp.beta_b,
     )
     ours = simulate(p, 8.0, 2e-3, model="baseline", stages="listing")
-    np.testing.assert_allclose(ours.v, ref["v"], rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(ours.F_thrust, ref["F_thrust"], rtol=1e-9, atol=1e-9)
+    n_steps = ref["t"].size - 1
+    for name in ("v", "F_thrust"):
+        atol = _rounding(n_steps, np.max(np.abs(ref[name])))
+        np.testing.assert_allclose(getattr(ours, name), ref[name], rtol=0, atol=atol, err_msg=name)
     # the listing integrates energy with a rectangle rule; ours with RK4: close, not equal
     np.testing.assert_allclose(ours.E_in[-1], ref["E_in"][-1], rtol=2e-3)
