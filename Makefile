@@ -1,5 +1,5 @@
-# python3.12 as the brief says; pyenv shims sometimes refuse it outside a pinned directory, so fall
-# back to any pyenv-installed 3.12+ interpreter.
+# Python >= 3.12 (ArviZ 1.x, JAX 0.12); pyenv shims sometimes refuse python3.12 outside a pinned
+# directory, so fall back to any pyenv-installed 3.12+ interpreter.
 PY ?= $(shell for c in python3.12 python3.13 $(wildcard $(HOME)/.pyenv/versions/3.1[2-9]*/bin/python3); do \
 	$$c -c 'import sys; assert sys.version_info >= (3, 12)' 2>/dev/null && echo $$c && break; done)
 VENV := .venv

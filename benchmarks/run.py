@@ -283,7 +283,7 @@ def measure_cohort_fit(cfg: Config) -> str:
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     # 4 x 700 draws + 200 warmup: the gate passed in 8 of 8 seeds (0-7); at 4 x 600 in 6 of 8
-    # (R-hat 1.0103 and 1.0105), and with 150 warmup in 5 of 6 (README, Benchmarks).
+    # (R-hat 1.0103 and 1.0105), and with 150 warmup in 5 of 6 (benchmarks/LOG.md).
     quick = cfg.min_time < 1.0
     draws, warmup = (100, 100) if quick else (700, 200)
     seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it

@@ -122,8 +122,8 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
     """:func:`stroke_features` of the curves' three channels given apart ([phase] each).
 
     The simulator's likelihood calls this: stacking the channels into one [phase, 3] array
-    only to slice them again costs its gradient a [pair, phase, 3] cotangent with a minor axis
-    of 3 (on the seed cohort 7 % of the gradient).
+    only to slice them again would cost its gradient a [pair, phase, 3] cotangent with a minor
+    axis of 3, a slow layout.
     """
     n_phase = acc.shape[0]
     w = _weights(period, drive_fraction, n_drive, n_phase)  # step i: point i to point i + 1
@@ -156,7 +156,7 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
     # The check area's window ends at the finish and the next catch, where the model's surge
     # acceleration jumps (a measured one changes within a few samples) and the curve holds the
     # mean of both sides: taken as the window's end values, that makes the trapezoid first
-    # order (0.5 stroke-noise sd between 16 and 32 points per phase on the seed cohort). The
+    # order, so the model's 16-point grid and the pipeline's 32 would disagree. The
     # end values are extrapolated from the two nearest recovery points instead: second order
     # for any piecewise-smooth acceleration, on the model's grid as on the pipeline's.
     neg = jnp.minimum(acc, 0.0)
@@ -235,7 +235,7 @@ def features_table(strokes) -> dict[str, np.ndarray]:
         return {name: np.zeros(0) for name in FEATURES}
     # Fixed-size chunks (the last one padded with a harmless dummy stroke): one compilation
     # for recordings of every length, and intermediates (chunk × harmonics × phase) that stay
-    # in cache, ~2x faster than one batch of all strokes. Per stroke the result is the same.
+    # in cache, faster than one batch of all strokes. Per stroke the result is the same.
     size = -(-m // _CHUNK) * _CHUNK
     curves = np.zeros((size,) + strokes.curves.shape[1:])
     curves[:m] = strokes.curves

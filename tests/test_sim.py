@@ -95,7 +95,7 @@ def test_seed_preset_is_the_listing_defaults():
 
 
 def test_eight_preset_is_plausible():
-    """REFERENCE.md: 8+ winners 6.21–6.28 m/s at 37–40 spm; pitch of the order of a degree."""
+    """8+ winners row 6.21–6.28 m/s at 37–40 spm (World Rowing); pitch of the order of a degree."""
     st = steady_state(preset("8+"))
     assert 5.9 < float(st.v_mean) < 6.3
     per_rower = float(st.power) / 8

@@ -337,8 +337,8 @@ class _Static:
 @partial(jax.jit, static_argnums=3)
 def _pair_features(pair_values, rates, basis, spec):
     """Every (athlete, rate bin) pair's predicted features [pair, feature]. Jitted so that the
-    traces of one fit (the gradient's, every draw's sites) share one trace of the simulator:
-    tracing the chains' program 1.28 → 1.09–1.14 s on the seed cohort."""
+    traces of one fit (the gradient's, every draw's sites) share one trace of the simulator,
+    which shortens tracing the chains' program."""
     return jax.vmap(lambda vals, r, b: predict_features(vals, r, spec.value, b))(
         pair_values, rates, basis
     )
@@ -411,9 +411,8 @@ def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraw
 
     Each latent site's draws are its distribution applied to standard normal variates from
     NumPy (:func:`_from_standard_normal`); the model's arithmetic on them runs vectorized
-    over the draws. JAX's own samplers compile a random-number program per site shape (on
-    the seed cohort 2.1 s, against 0.6 s for these); the draws are the same distribution (a
-    test checks them against the prior predictive).
+    over the draws. JAX's own samplers would compile a random-number program per site shape;
+    the draws are the same distribution (a test checks them against the prior predictive).
     """
     from numpyro.distributions.transforms import biject_to
     from numpyro.handlers import seed, substitute, trace

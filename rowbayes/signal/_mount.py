@@ -23,9 +23,9 @@ def forward_asymmetry(x, q: float = 0.02) -> float:
     Negative when the lower tail is the longer one. A rowing hull decelerates harder at the
     catch than it ever accelerates in the drive: on-water boat-acceleration curves (Quiske,
     ``tests/data/rowingdata/quiske_per_stroke_new.csv``: −0.14 over its 139 strokes at 18–38
-    spm, negative for 138 of them singly; a single at 32 spm reaches −9.8 vs +4.0 m/s²,
-    shared/REFERENCE.md) and the ``8+`` preset at 20–44 spm all give a negative value, so a
-    positive one means the forward axis points to the stern.
+    spm, negative for 138 of them singly; a single at 32 spm reaches −9.8 vs +4.0 m/s² in
+    rowingphysics' ``31spmdata.csv``) and the ``8+`` preset at 20–44 spm all give a
+    negative value, so a positive one means the forward axis points to the stern.
 
     Parameters
     ----------
@@ -211,7 +211,7 @@ def _to_hull_rows(
 ) -> HullMotion:
     """:func:`to_hull` of ``acc`` and ``gyro`` given as (3, n): channels as rows."""
     R = np.asarray(R, dtype=float)
-    # matmul (BLAS): 4x faster than einsum on an idle machine; einsum wins only on a busy one
+    # matmul (BLAS): faster than einsum when idle, slower on a loaded machine (benchmarks/LOG.md)
     acc_h = R @ acc
     gyro_h = R @ gyro
     if method == "complementary":

@@ -129,8 +129,7 @@ def orientation(
     general (any orientation), but in a rowing hull the surge acceleration tilts the apparent
     gravity by up to ~25° every stroke, which leaks into the estimate by about
     ``gain / (2π f_stroke)`` of that; the zero-phase :func:`tilt_complementary` is better for
-    small hull angles. The per-sample update is a Python loop around the C call
-    (~1 µs/sample).
+    small hull angles. The per-sample update is a Python loop around the C call.
 
     Parameters
     ----------
@@ -180,7 +179,7 @@ def orientation(
     update, get_q = ahrs.update_no_magnetometer, ahrs.get_quaternion
     dt = np.diff(t, prepend=t[0] - 1.0 / fs) if n else t
     if n and np.allclose(dt, 1.0 / fs, rtol=1e-3, atol=0.0):
-        # The C update is ~0.3 µs; list comprehension keeps the Python overhead near 1 µs.
+        # The C update is cheap beside Python's per-call overhead; a comprehension keeps it low.
         q = [(update(w, a), get_q())[1] for w, a in zip(gyro_deg, acc_g, strict=True)]
     else:
         set_dt = ahrs.set_sample_period
@@ -257,7 +256,7 @@ def tilt_complementary(
     so that yawing (turns) does not leak into roll and pitch; then the filter runs again.
     Large angles (> ~20°) need :func:`orientation` instead. The low-pass runs on block means at
     100 × ``crossover_hz`` and is interpolated back, which changes nothing below the crossover
-    and keeps the filter ~40 ms per hour of 100 Hz data.
+    and keeps the filter cheap on long recordings.
     """
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
@@ -271,10 +270,10 @@ def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float
     so that every stage is a pass over contiguous samples."""
     n = acc.shape[1]
     ax, ay, az = acc
-    # (sqrt, not hypot: 5x faster, and the reader bounds accelerations far below overflow)
+    # (sqrt, not hypot: faster, and the reader bounds accelerations far below overflow)
     tilt_acc = np.stack([np.arctan2(ay, az), np.arctan2(ax, np.sqrt(ay * ay + az * az))])
     u = np.linspace(-1.0, 1.0, n)
-    uu = float(np.einsum("i,i->", u, u))  # einsum, not BLAS: no thread start-up for a dot
+    uu = float(np.einsum("i,i->", u, u))  # einsum: BLAS's threads slow a dot on a loaded machine
     # The low-pass keeps < ~2 crossover_hz: run it on block means at ≥ 100 × crossover_hz
     # (10 Hz for the default) and interpolate back; the result is smooth at that scale.
     dec = max(1, int(fs / (100.0 * crossover_hz)))

@@ -35,7 +35,7 @@ def block_mean(x: np.ndarray, q: int) -> np.ndarray:
     if q <= 1:
         return x
     m = x.shape[0] // q
-    # einsum sums the short block axis in one pass, ~4x faster than .mean(axis=1)
+    # einsum sums the short block axis in one pass, faster than .mean(axis=1)
     return np.einsum("mq...->m...", x[: m * q].reshape((m, q) + x.shape[1:])) / q
 
 

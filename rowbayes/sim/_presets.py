@@ -37,7 +37,7 @@ PRESETS = MappingProxyType(
             "thrust_kind": "beta",
             "recovery_shape": "cosine",
         },
-        # A men's eight at race pace, calibrated from shared/REFERENCE.md (see PRESET_SOURCES).
+        # A men's eight at race pace, calibrated from public sources (see PRESET_SOURCES).
         "8+": {
             "m_hull": 145.0,
             "m_crew": 660.0,
@@ -92,7 +92,7 @@ PRESET_SOURCES = MappingProxyType(
             "k_trim": "effective; the static weight moment of the moving crew (m_crew g ≈ 6.5e3 "
             "N m/m) alone gives ≈ 0.15° pitch; the larger value stands in for the inertial and "
             "oar-force moments the surrogate leaves out and gives ≈ 0.8° peak-to-peak pitch "
-            "(no citable amplitude; REFERENCE: order of a degree)",
+            "(no citable amplitude; it is of the order of a degree)",
             "alpha": "no published value; sets α θ² to ≈ 0.4 % of drag, so that W_dist ≈ 0.8 % "
             "of E_in, small beside the 5–6 % fluctuation loss (de Brouwer et al. 2013)",
             "beta": "no published value; sets β θ̇² to ≈ 0.2 % of drag (see alpha)",

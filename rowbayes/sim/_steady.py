@@ -1,7 +1,7 @@
 """Periodic steady state: one stroke whose end state equals its start.
 
-The forcing depends on time only and pitch does not depend on speed (DESIGN.md), so nothing here
-needs to iterate towards the periodic orbit:
+The forcing depends on time only and pitch does not depend on speed (eq. 14–15 of the seed
+paper), so nothing here needs to iterate towards the periodic orbit:
 
 1. **Pitch** is linear with a time-only input. Each RK4 step is an affine map
    y_{k+1} = R_k y_k + g_k; their composition over the stroke, y(T) = Φ y(0) + c, is a product
@@ -195,8 +195,8 @@ def _prefix(fn, elems, identity):
     """Inclusive prefix composition with the identity prepended: N steps -> N + 1 nodes.
 
     A sequential scan. An associative (parallel-prefix) scan gives the same products, but on
-    CPU, for strokes of tens of steps, its slicing and interleaving cost ~8x more (its
-    gradient ~3x) than the N small sequential steps.
+    CPU, for strokes of tens of steps, its slicing and interleaving cost more than the N small
+    sequential steps, forward and in the gradient.
     """
 
     def step(acc, x):
@@ -603,10 +603,8 @@ def _steady_state(
     h = kin.h
     c, dcoef, F, slide, aug = _surge_coefficients(kin, p, model)
     # Materialise the surge coefficients (and, through the barrier's AD rules, their tangents
-    # and cotangents). Without it XLA fuses the element-wise chain that makes them, and in a
-    # gradient the chain of their cotangents, into each consumer, recomputing it for every
-    # per-parameter reduction: the seed cohort's NUTS sampling ran 6.8 s with it inlined,
-    # 5.0 s with it materialised.
+    # and cotangents): otherwise XLA fuses their element-wise chain into every per-parameter
+    # reduction of the gradient and recomputes it there (timings in benchmarks/LOG.md).
     c, dcoef = jax.lax.optimization_barrier((c, dcoef))
     v_nodes, totals, valid = _METHODS[method](h, c, dcoef, F, slide, aug, p)
 

@@ -59,8 +59,7 @@ def sbc(
     chain of :func:`rowbayes.infer._nuts.nuts_chain`, its warmup pooling each replicate's
     chains) under ``jax.vmap`` with the observations a traced argument: one compilation, and
     one batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a
-    call per lane (measured for a 3-athlete design: 8 lanes cost 1.3×, 64 lanes 5.4× one
-    lane).
+    call per lane.
     Per-athlete parameters (natural scale) are ranked among ``n_ranks`` draws taken evenly
     from the ``chains × draws`` posterior draws.
 
