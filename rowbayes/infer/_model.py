@@ -62,6 +62,7 @@ class CohortData:
         solved once by :func:`cohort_data` for the spec it was given (``key``). The model uses
         it when its spec has the same key and infers only drag and thrust parameters; else it
         solves the kinematics inside the likelihood (the same strokes, slower).
+    outliers : how many cells :func:`cohort_data` masked as outliers (``OUTLIER_SDS``).
     """
 
     athlete_ids: tuple[str, ...]
@@ -76,6 +77,7 @@ class CohortData:
     feature_level: np.ndarray
     pair_drive_fraction: np.ndarray | None = None
     kinematics: tuple | None = None
+    outliers: int = 0
 
     @property
     def n_athletes(self) -> int:
@@ -119,6 +121,8 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     pairs, stroke_pair = np.unique(np.stack([stroke_athlete, bins], 1), axis=0, return_inverse=True)
     stroke_pair = stroke_pair.ravel()
     pair_rate = np.array([rate[stroke_pair == k].mean() for k in range(len(pairs))])
+    outlier = _outlier_cells(obs, stroke_athlete, stroke_pair, pairs[:, 0])
+    obs = np.where(outlier, np.nan, obs)
     pair_drive = _pair_drive_fraction(table, stroke_pair, len(pairs))
     mask = np.isfinite(obs)
     empty = [f for f, m in zip(spec.features, mask.T, strict=True) if not m.any()]
@@ -146,7 +150,43 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
         feature_level=level,
         pair_drive_fraction=pair_drive,
         kinematics=_pair_kinematics(pair_rate, pair_drive, spec),
+        outliers=int(outlier.sum()),
     )
+
+
+#: A cell further than this many robust sds from its athlete's median is an outlier [-].
+OUTLIER_SDS = 6.0
+#: Strokes a rate bin needs to be its own reference for the outlier test.
+_MIN_BIN = 5
+
+
+def _outlier_cells(obs, stroke_athlete, stroke_pair, pair_athlete) -> np.ndarray:
+    """Cells [stroke, feature] that are no stroke the simulator could row: further than
+    :data:`OUTLIER_SDS` robust sds (MAD × 1.4826) from the median of the athlete's strokes in
+    the same rate bin (when it has at least 5), else of all the athlete's strokes (whose
+    spread then includes the rate's effect, so a legitimate stroke at another rate passes).
+    A truncated last stroke or a missed catch gives such cells; the normal likelihood that
+    the discrepancy needs would let one of them pull an athlete's parameters anywhere."""
+    out = np.zeros(obs.shape, dtype=bool)
+
+    def test(rows):
+        x = obs[rows]
+        med = np.nanmedian(x, axis=0)
+        sd = 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
+        with np.errstate(invalid="ignore"):
+            return np.abs(x - med) > OUTLIER_SDS * np.where(sd > 0, sd, np.inf)
+
+    for a in np.unique(stroke_athlete):
+        mine = stroke_athlete == a
+        if mine.sum() < _MIN_BIN:
+            continue
+        whole = test(mine)
+        out[mine] = whole
+        for k in np.flatnonzero(pair_athlete == a):
+            rows = stroke_pair == k
+            if rows.sum() >= _MIN_BIN:
+                out[rows] = test(rows)
+    return out
 
 
 def _pair_drive_fraction(table, stroke_pair, n_pairs: int):
@@ -344,12 +384,13 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
 
     With ``[likelihood.discrepancy]`` in the config (Normal family), μ gains the offsets of a
     measured error budget (:class:`~rowbayes.infer.Discrepancy`): per athlete δ_af ~ N(0, s_f²)
-    and shared c_f = L_f b_f z_f, z_f ~ N(0, 1), with s_f = L_f a_f, L_f the feature's typical
-    value and a_f, b_f the budget's fractions. What the simulator cannot say about a session
-    (where the sensor sits, the day's drag, the athlete's force curve) then widens the
-    parameters it would otherwise bias. When conditioning, δ is integrated out exactly
-    (:func:`_offset_marginal`): sampled, each δ_af would be pinned by the athlete's strokes to
-    a thin ridge along the parameters it trades with, and NUTS would crawl along it. The
+    and shared c_f = L_f b_f z_f, z_f ~ N(0, 1), with s_f = L_f a_f ρ_f, L_f the feature's
+    typical value, a_f, b_f the budget's fractions and ρ_f ~ LogNormal(0, 0.5). What the
+    simulator cannot say about a session (where the sensor sits, the day's drag, the athlete's
+    force curve) then widens the parameters it would otherwise bias. When conditioning, δ is
+    integrated out exactly (:func:`_offset_marginal`): sampled, each δ_af would be pinned by
+    the athlete's strokes to a thin ridge along the parameters it trades with, and NUTS would
+    crawl along it. The
     recorded ``mu_pair`` then includes c and δ's conditional mean given the parameters.
     """
     values = param_values(spec, data.n_athletes)
@@ -379,9 +420,18 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         numpyro.sample("obs", lik, obs=obs)
 
 
+#: sd of log ρ_f, the factor on the budget's per-athlete offset sd (ρ_f ~ LogNormal(0, ·)).
+OFFSET_SCALE_SD = 0.5
+
+
 def _offset_sd(data: CohortData, spec: ModelSpec):
-    """s_f = L_f a_f [feature]: the sd of one athlete's offset of each feature."""
-    return jnp.asarray(data.feature_level) * jnp.asarray(spec.discrepancy.athlete)
+    """Sample s_f = L_f a_f ρ_f [feature], the sd of one athlete's offset of each feature
+    (inside a model). ρ_f ~ LogNormal(0, 0.5): the budget sets the size, the cohort may say it
+    is a few times smaller or larger. Fixed at ρ = 1, a cohort whose sessions differ less than
+    the budget allows would have its athletes' real differences explained away as offsets."""
+    with numpyro.plate("feature", len(data.features)):
+        rho = numpyro.sample("discrepancy_scale", dist.LogNormal(0.0, OFFSET_SCALE_SD))
+    return jnp.asarray(data.feature_level) * jnp.asarray(spec.discrepancy.athlete) * rho
 
 
 def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
@@ -393,7 +443,7 @@ def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
     + log(σ² + n s²) + n log 2π] with k = s² / (σ² + n s²), and E[δ] = k Σr.
     """
     sigma2 = _noise_sd(data, tau) ** 2
-    s2 = _offset_sd(data, spec) ** 2
+    s2 = _offset_sd(data, spec) ** 2  # samples the offsets' scale factors
     mask = jnp.asarray(data.mask)
     r = jnp.where(mask, jnp.asarray(obs) - mu_pair[jnp.asarray(data.stroke_pair)], 0.0)
     seg = partial(
@@ -447,12 +497,13 @@ def _cohort_offset(data: CohortData, spec: ModelSpec):
 def _athlete_offset(data: CohortData, spec: ModelSpec):
     """Sample each athlete's offsets δ_af = s_f z_af [athlete, feature] (inside a model; the
     fit integrates them out instead, see :func:`_offset_marginal`)."""
+    sd = _offset_sd(data, spec)
     with (
         numpyro.plate("athlete_offset", data.n_athletes, dim=-2),  # "athlete" is dim -1
         numpyro.plate("feature", len(data.features), dim=-1),
     ):
         z = numpyro.sample("discrepancy_z", dist.Normal(0.0, 1.0))
-    return z * _offset_sd(data, spec)
+    return z * sd
 
 
 @dataclass(frozen=True)
@@ -488,6 +539,7 @@ def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
     _noise(data, spec)
     if spec.discrepancy is not None:
         _cohort_offset(data, spec)
+        _offset_sd(data, spec)
 
 
 def prior_draws(key, data: CohortData, spec: ModelSpec, draws: int) -> PriorDraws:

@@ -54,6 +54,7 @@ def _dims(spec: ModelSpec) -> dict:
         "noise": ["feature"],
         "mu_pair": ["pair", "feature"],
         "discrepancy_cohort_z": ["feature"],
+        "discrepancy_scale": ["feature"],
         "discrepancy_z": ["athlete", "feature"],
     }
     for p in spec.parameters:
@@ -121,7 +122,9 @@ def fit_table(
     else:
         res, sysid = fit_sysid(fit_data, spec, seed=seed)
     keep = set(parameter_names(spec)) | {
-        k for k in res.samples if k.endswith(("_z", "_u", "_w")) or k == "noise"
+        k
+        for k in res.samples
+        if k.endswith(("_z", "_u", "_w")) or k in ("noise", "discrepancy_scale")
     }
     samples = {k: v for k, v in res.samples.items() if k in keep}
     tree = to_datatree_from_samples(

@@ -146,7 +146,10 @@ def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws) -> np
         sigma = np.asarray(data.feature_scale)
     offset = np.zeros(len(data.features))
     if spec.discrepancy is not None:
-        offset = level * np.asarray(spec.discrepancy.athlete)
+        rho = np.ones(len(data.features))
+        if "discrepancy_scale" in post:
+            rho = post["discrepancy_scale"].values.reshape(-1, len(data.features)).mean(0)
+        offset = level * np.asarray(spec.discrepancy.athlete) * rho
     fixed = {p.name: p.value for p in spec.parameters if p.level == "fixed"}
     pooled = {
         p.name: float(np.mean(post[p.name].values))
