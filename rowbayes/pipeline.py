@@ -48,7 +48,7 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
     Returns the StrokeSet (strokes of all segments, in time order) and a report of counts.
     """
     from .signal import hull_signals
-    from .strokes._segment import segment
+    from .strokes import segment
 
     sets, report = [], Counter()
     for part in rec.split():
@@ -90,7 +90,7 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
     the same finish detection and phase-grid resampling as an IMU session; the catches are the
     export's. Quiske has no pitch channel: pitch and pitch rate are NaN (masked downstream).
     """
-    from .strokes._segment import segment
+    from .strokes import segment
 
     period = 60.0 / np.asarray(q.stroke_rate_spm, dtype=float)
     n = period.size

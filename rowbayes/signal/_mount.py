@@ -7,8 +7,8 @@ from typing import Literal
 
 import numpy as np
 
-from ._orientation import _tilt_rows, orientation
-from ._preprocess import _block_mean_rows, zero_phase_bandpass, zero_phase_lowpass
+from ._orientation import orientation, tilt_complementary
+from ._preprocess import block_mean, zero_phase_bandpass, zero_phase_lowpass
 
 __all__ = ["mount_alignment", "HullMotion", "to_hull", "forward_asymmetry"]
 
@@ -42,42 +42,15 @@ def forward_asymmetry(x, q: float = 0.02) -> float:
     return float((lo + hi - 2.0 * med) / (hi - lo)) if hi > lo else 0.0
 
 
-def _alignment(acc, fs, up=None, forward=None, band_hz=(0.1, 5.0)):
-    """Mount rotation and its report from ``acc`` (3, n): the channels as rows."""
-    acc = np.asarray(acc, dtype=float)
-    mean = acc.mean(axis=1)
-    z = _unit(mean if up is None else np.asarray(up, dtype=float))
-    # Any orthonormal pair spanning the horizontal plane, to express the 2-D covariance in.
-    helper = np.eye(3)[np.argmin(np.abs(z))]
-    e1 = _unit(np.cross(helper, z))
-    e2 = np.cross(z, e1)
-    # The band ends at 5 Hz: block means at ~25 Hz lose nothing and make this stage cheap.
-    q = max(1, int(fs / (5.0 * band_hz[1])))
-    # Horizontal dynamic force (2, m): projected first, so that only two channels are filtered.
-    h = np.einsum("kj,jm->km", np.stack([e1, e2]), _block_mean_rows(acc, q) - mean[:, None])
-    h = zero_phase_bandpass(h, fs / q, *band_hz, axis=1)
-    evals, evecs = np.linalg.eigh(np.cov(h))
-    x = _unit(evecs[0, 1] * e1 + evecs[1, 1] * e2)  # largest eigenvalue comes last
-    asym = forward_asymmetry(evecs[0, 1] * h[0] + evecs[1, 1] * h[1])
-    if forward is not None:
-        flip = float(np.dot(x, np.asarray(forward, dtype=float))) < 0
-    else:
-        flip = asym > 0
-    if flip:
-        x, asym = -x, -asym
-    y = np.cross(z, x)
-    R = np.vstack([x, y, z])
-    info = {
-        "anisotropy": float(evals[1] / max(evals[0], 1e-300)),
-        "forward_asymmetry": asym,
-        "forward_from": "given" if forward is not None else "asymmetry",
-    }
-    return R, info
-
-
 def mount_alignment(
-    acc, fs: float, *, up=None, forward=None, band_hz: tuple[float, float] = (0.1, 5.0)
-) -> np.ndarray:
+    acc,
+    fs: float,
+    *,
+    up=None,
+    forward=None,
+    band_hz: tuple[float, float] = (0.1, 5.0),
+    return_info: bool = False,
+):
     """Rotation from the sensor frame to the hull frame (FLU), ``hull = R @ sensor``.
 
     1. **Up** is the direction of the mean specific force (over a session the surge
@@ -105,14 +78,52 @@ def mount_alignment(
         estimated axis is used.
     band_hz : (float, float)
         Band of the dynamic acceleration used for the forward axis [Hz].
+    return_info : bool
+        Also return what the estimate rests on.
 
     Returns
     -------
     R : array (3, 3)
         Proper rotation (det +1); rows are the hull's forward, port and up axes in sensor
         coordinates.
+    info : dict
+        Only with ``return_info``: ``anisotropy`` (ratio of the horizontal acceleration's
+        larger to smaller principal variance [-]), ``forward_asymmetry`` (of the surge, after
+        the sign is fixed) and ``forward_from`` (``"given"`` or ``"asymmetry"``).
     """
-    return _alignment(np.asarray(acc, dtype=float).T, fs, up, forward, band_hz)[0]
+    acc = np.asarray(acc, dtype=float)
+    if acc.ndim != 2 or acc.shape[1] != 3:
+        raise ValueError(f"acc must have shape (n, 3), got {acc.shape}")
+    rows = acc.T  # channels as rows: contiguous when the caller holds them that way
+    mean = rows.mean(axis=1)
+    z = _unit(mean if up is None else np.asarray(up, dtype=float))
+    # Any orthonormal pair spanning the horizontal plane, to express the 2-D covariance in.
+    helper = np.eye(3)[np.argmin(np.abs(z))]
+    e1 = _unit(np.cross(helper, z))
+    e2 = np.cross(z, e1)
+    # The band ends at 5 Hz: block means at ~25 Hz lose nothing and make this stage cheap.
+    q = max(1, int(fs / (5.0 * band_hz[1])))
+    # Horizontal dynamic force (2, m): projected first, so that only two channels are filtered.
+    h = np.einsum("kj,jm->km", np.stack([e1, e2]), block_mean(rows, q, axis=-1) - mean[:, None])
+    h = zero_phase_bandpass(h, fs / q, *band_hz, axis=1)
+    evals, evecs = np.linalg.eigh(np.cov(h))
+    x = _unit(evecs[0, 1] * e1 + evecs[1, 1] * e2)  # largest eigenvalue comes last
+    asym = forward_asymmetry(evecs[0, 1] * h[0] + evecs[1, 1] * h[1])
+    if forward is not None:
+        flip = float(np.dot(x, np.asarray(forward, dtype=float))) < 0
+    else:
+        flip = asym > 0
+    if flip:
+        x, asym = -x, -asym
+    R = np.vstack([x, np.cross(z, x), z])
+    if not return_info:
+        return R
+    info = {
+        "anisotropy": float(evals[1] / max(evals[0], 1e-300)),
+        "forward_asymmetry": asym,
+        "forward_from": "given" if forward is not None else "asymmetry",
+    }
+    return R, info
 
 
 @dataclass(frozen=True)
@@ -191,31 +202,16 @@ def to_hull(
     """
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
+    if acc.shape != gyro.shape or acc.ndim != 2 or acc.shape[1] != 3:
+        raise ValueError(f"acc and gyro must have shape (n, 3), got {acc.shape}, {gyro.shape}")
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float)
-    return _to_hull_rows(
-        acc.T,
-        gyro.T,
-        R,
-        fs,
-        method=method,
-        crossover_hz=crossover_hz,
-        lever_arm=lever_arm,
-        g=g,
-        fusion_gain=fusion_gain,
-    )
-
-
-def _to_hull_rows(
-    acc, gyro, R, fs, *, method, crossover_hz, lever_arm, g, fusion_gain
-) -> HullMotion:
-    """:func:`to_hull` of ``acc`` and ``gyro`` given as (3, n): channels as rows."""
     R = np.asarray(R, dtype=float)
-    # matmul (BLAS): 4x faster than einsum on an idle machine; einsum wins only on a busy one
-    acc_h = R @ acc
-    gyro_h = R @ gyro
+    # Hull-frame channels as rows (3, n), so that every later stage passes over contiguous data.
+    acc_h = R @ acc.T
+    gyro_h = R @ gyro.T
     if method == "complementary":
-        tilt = _tilt_rows(acc_h, gyro_h, fs, crossover_hz, 3)
+        tilt = tilt_complementary(acc_h.T, gyro_h.T, fs, crossover_hz, 3)
         pitch, pitch_rate, roll, roll_rate = tilt.pitch, tilt.pitch_rate, tilt.roll, tilt.roll_rate
     elif method == "imufusion":
         # Fusion has no bias state; the mean roll/pitch rate is the bias (the angles are bounded).

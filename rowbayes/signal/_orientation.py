@@ -16,11 +16,12 @@ from dataclasses import dataclass
 
 import imufusion
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from ._preprocess import _block_mean_rows, _upsample_centres, as_imu_arrays, zero_phase_lowpass
+from ..constants import G
+from ._preprocess import _upsample_centres, as_imu_arrays, block_mean, zero_phase_lowpass
 
 __all__ = [
-    "G",
     "Orientation",
     "orientation",
     "quaternion_to_matrix",
@@ -28,8 +29,6 @@ __all__ = [
     "Tilt",
     "tilt_complementary",
 ]
-
-G = 9.80665  # standard gravity [m/s²]; the sensor convention's 1 g
 
 
 def quaternion_to_matrix(q) -> np.ndarray:
@@ -44,17 +43,7 @@ def quaternion_to_matrix(q) -> np.ndarray:
     array (..., 3, 3)
         ``R`` with ``v_earth = R @ v_sensor`` for the sensor-to-earth quaternion.
     """
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    return Rotation.from_quat(np.asarray(q, dtype=float), scalar_first=True).as_matrix()
 
 
 def quaternion_to_euler(q) -> np.ndarray:
@@ -71,12 +60,8 @@ def quaternion_to_euler(q) -> np.ndarray:
         ``(roll, pitch, yaw)`` in the conventions of this module's docstring. The aerospace
         z-y-x pitch is a right-hand rotation about +y, which in FLU is bow-*down*; we negate it.
     """
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch_about_y = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    rot = Rotation.from_quat(np.asarray(q, dtype=float), scalar_first=True)
+    yaw, pitch_about_y, roll = np.moveaxis(rot.as_euler("ZYX"), -1, 0)
     return np.stack([roll, -pitch_about_y, yaw], axis=-1)
 
 
@@ -257,28 +242,26 @@ def tilt_complementary(
     so that yawing (turns) does not leak into roll and pitch; then the filter runs again.
     Large angles (> ~20°) need :func:`orientation` instead. The low-pass runs on block means at
     100 × ``crossover_hz`` and is interpolated back, which changes nothing below the crossover
-    and keeps the filter ~40 ms per hour of 100 Hz data.
+    and keeps the filter cheap on long recordings.
     """
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
+    if acc.shape != gyro.shape or acc.ndim != 2 or acc.shape[1] != 3:
+        raise ValueError(f"acc and gyro must have shape (n, 3), got {acc.shape}, {gyro.shape}")
     if gyro_bias is not None:
         gyro = gyro - np.asarray(gyro_bias, dtype=float)
-    return _tilt_rows(acc.T, gyro.T, fs, crossover_hz, order)
-
-
-def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float, order: int):
-    """:func:`tilt_complementary` of ``acc`` and ``gyro`` given as (3, n): channels as rows,
-    so that every stage is a pass over contiguous samples."""
-    n = acc.shape[1]
-    ax, ay, az = acc
-    # (sqrt, not hypot: 5x faster, and the reader bounds accelerations far below overflow)
+    n = acc.shape[0]
+    # Channels as rows: every stage below is a pass over contiguous samples when the caller
+    # holds them that way (rowbayes.signal.to_hull does).
+    ax, ay, az = acc.T
+    # sqrt, not hypot: cheaper, and the readers bound accelerations far below overflow
     tilt_acc = np.stack([np.arctan2(ay, az), np.arctan2(ax, np.sqrt(ay * ay + az * az))])
     u = np.linspace(-1.0, 1.0, n)
     uu = float(np.einsum("i,i->", u, u))  # einsum, not BLAS: no thread start-up for a dot
     # The low-pass keeps < ~2 crossover_hz: run it on block means at ≥ 100 × crossover_hz
     # (10 Hz for the default) and interpolate back; the result is smooth at that scale.
     dec = max(1, int(fs / (100.0 * crossover_hz)))
-    u_blocks = _block_mean_rows(u, dec)
+    u_blocks = block_mean(u, dec, axis=-1)
 
     def fuse(rates: np.ndarray, with_rate: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         # angle = ∫rate + LP(tilt_acc − ∫rate), which equals LP(tilt_acc) + HP(∫rate) because
@@ -295,7 +278,12 @@ def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float
         # Block means of d − trend, the trend's (it is linear in u) taken analytically.
         trend = mean[:, None] + slope[:, None] * u_blocks
         low = zero_phase_lowpass(
-            _block_mean_rows(d, dec) - trend, fs / dec, crossover_hz, order, axis=1, padtype="even"
+            block_mean(d, dec, axis=-1) - trend,
+            fs / dec,
+            crossover_hz,
+            order,
+            axis=1,
+            padtype="even",
         )
         # The trend goes back with the low-passed part: interpolating a line is exact, and the
         # ends continue along it, so angle = ∫rate + trend + LP(d − trend) in one pass.
@@ -309,7 +297,7 @@ def _tilt_rows(acc: np.ndarray, gyro: np.ndarray, fs: float, crossover_hz: float
         rate += rates
         return angle, rate
 
-    p, q, r = gyro
+    p, q, r = gyro.T
     angles, _ = fuse(np.stack([p, -q]), with_rate=False)  # first pass: angles only
     phi, theta = angles
     # Euler-angle rates (aerospace pitch θ' = −θ); bow-up θ̇ = −θ̇'.

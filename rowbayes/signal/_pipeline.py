@@ -6,13 +6,15 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from ._mount import _alignment, _to_hull_rows
+from ._mount import mount_alignment, to_hull
 from ._preprocess import (
-    _clip_rows,
     _resample_rows,
-    _static_bias_rows,
+    as_imu_arrays,
+    clip_outliers,
     saturation_mask,
+    static_bias,
     zero_phase_lowpass,
 )
 
@@ -60,12 +62,8 @@ class HullSignals:
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [deg] of the hull-to-sensor rotation R.T = Rz(yaw) Ry(pitch) Rx(roll)."""
-    M = R.T
-    return (
-        float(np.degrees(np.arctan2(M[2, 1], M[2, 2]))),
-        float(np.degrees(-np.arcsin(np.clip(M[2, 0], -1.0, 1.0)))),
-        float(np.degrees(np.arctan2(M[1, 0], M[0, 0]))),
-    )
+    yaw, pitch, roll = Rotation.from_matrix(R.T).as_euler("ZYX", degrees=True)
+    return float(roll), float(pitch), float(yaw)
 
 
 def hull_signals(
@@ -145,15 +143,10 @@ def hull_signals(
         ``given``, ``rpy_deg``, ``anisotropy``, ``forward_asymmetry``), ``orientation``,
         ``crossover_hz``, ``lowpass_hz``, ``lever_arm``.
     """
-    t_raw = np.asarray(t, dtype=float)
-    acc = np.asarray(acc, dtype=float)
-    gyro = np.asarray(gyro, dtype=float)
-    if acc.shape != (t_raw.size, 3) or gyro.shape != (t_raw.size, 3):
-        raise ValueError(
-            f"acc and gyro must have shape ({t_raw.size}, 3), got {acc.shape}, {gyro.shape}"
-        )
+    t_raw, acc, gyro = as_imu_arrays(t, acc, gyro)
     report: dict = {"n_raw": int(t_raw.size), "fs": float(fs)}
     # Every stage works on the six channels as rows (ax, ay, az, gx, gy, gz): contiguous passes.
+    # The stages take (n, 3) arrays; they get transposed views of these rows, no copies.
     raw = np.concatenate([acc.T, gyro.T])
 
     # 1. Resample; keep track of which samples are interpolated across gaps or saturated.
@@ -171,8 +164,8 @@ def hull_signals(
     }
 
     # 2. Gyro bias from rest, where there is any.
-    sb = _static_bias_rows(res.x, fs)
     imu = res.x  # this function's own array (raw above, or the interpolated copy): in place
+    sb = static_bias(t_u, imu[:3].T, imu[3:].T, fs=fs)
     if sb.found:
         imu[3:] -= sb.gyro_bias[:, None]
     report |= {
@@ -182,16 +175,17 @@ def hull_signals(
     }
 
     # 3. Robust clipping of spikes (in place too).
-    imu, n_clip = _clip_rows(imu, clip_k, out=imu)
+    samples = imu.T  # (n, 6) view
+    _, n_clip = clip_outliers(samples, clip_k, out=samples, return_counts=True)
     report["clipped"] = dict(
         zip(("ax", "ay", "az", "gx", "gy", "gz"), n_clip.tolist(), strict=True)
     )
-    acc_u, gyro_u = imu[:3], imu[3:]
+    acc_u, gyro_u = imu[:3].T, imu[3:].T
 
     # 4. Mounting rotation; at rest the accelerometer is a cleaner up reference than the mean.
     if R is None:
         up = sb.acc_mean if sb.found else None
-        R, info = _alignment(acc_u, fs, up=up, forward=forward)
+        R, info = mount_alignment(acc_u, fs, up=up, forward=forward, return_info=True)
         report["mount"] = {"estimated": True, **info}
     else:
         R = np.asarray(R, dtype=float)
@@ -199,7 +193,7 @@ def hull_signals(
     report["mount"]["rpy_deg"] = _rpy(R)
 
     # 5.-7. Orientation, gravity removal, hull-frame channels.
-    hm = _to_hull_rows(
+    hm = to_hull(
         acc_u,
         gyro_u,
         R,
@@ -207,8 +201,6 @@ def hull_signals(
         method=orientation_method,
         crossover_hz=crossover_hz,
         lever_arm=lever_arm,
-        g=None,
-        fusion_gain=0.5,
     )
     out = [hm.surge_acc, hm.pitch, hm.pitch_rate, hm.roll, hm.roll_rate]
     if lowpass_hz is not None:

@@ -10,6 +10,7 @@ from scipy.signal import butter, sosfiltfilt
 
 __all__ = [
     "block_mean",
+    "runs",
     "resample_uniform",
     "gap_mask",
     "saturation_mask",
@@ -24,33 +25,40 @@ __all__ = [
 _MAD_TO_SD = 1.482602218505602  # 1 / Φ⁻¹(3/4): MAD of a normal sample -> its standard deviation
 
 
-def block_mean(x: np.ndarray, q: int) -> np.ndarray:
-    """Means of consecutive blocks of ``q`` samples along axis 0 (a remainder is dropped).
+def block_mean(x, q: int, axis: int = 0) -> np.ndarray:
+    """Means of consecutive blocks of ``q`` samples along ``axis`` (a remainder is dropped).
 
     A boxcar low-pass and decimation in one step: its nulls fall on multiples of the new sample
     rate, so what it aliases onto low frequencies is small. Used where only slow content is
     needed (calibration, orientation drift, rate estimation), to keep those stages cheap.
+    With ``axis=-1`` on channels stored as rows the blocks are contiguous and nothing is copied.
     """
     x = np.asarray(x, dtype=float)
     if q <= 1:
         return x
-    m = x.shape[0] // q
-    # einsum sums the short block axis in one pass, ~4x faster than .mean(axis=1)
-    return np.einsum("mq...->m...", x[: m * q].reshape((m, q) + x.shape[1:])) / q
-
-
-def _block_mean_rows(x: np.ndarray, q: int) -> np.ndarray:
-    """:func:`block_mean` along the last axis (channels as rows: contiguous blocks)."""
-    if q <= 1:
-        return x
+    x = np.moveaxis(x, axis, -1)
     m = x.shape[-1] // q
-    return np.einsum("...mq->...m", x[..., : m * q].reshape(x.shape[:-1] + (m, q))) / q
+    # einsum sums the short block axis in one pass over the data
+    out = np.einsum("...mq->...m", x[..., : m * q].reshape(x.shape[:-1] + (m, q))) / q
+    return np.moveaxis(out, -1, axis)
+
+
+def runs(mask) -> tuple[np.ndarray, np.ndarray]:
+    """Start and stop (exclusive) indices of the runs of True in a 1-D boolean array.
+
+    Examples
+    --------
+    >>> [a.tolist() for a in runs([True, True, False, True])]
+    [[0, 3], [2, 4]]
+    """
+    edges = np.diff(np.concatenate(([0], np.asarray(mask, dtype=bool).view(np.int8), [0])))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
 def _upsample_centres(c: np.ndarray, q: int, n: int, slope=None) -> np.ndarray:
     """Linear interpolation from block centres back to every sample, along the last axis.
 
-    ``c[..., k]`` belongs to the centre ``(k + 1/2) q - 1/2`` of block k (:func:`_block_mean_rows`);
+    ``c[..., k]`` belongs to the centre ``(k + 1/2) q - 1/2`` of block k (:func:`block_mean`);
     the result at sample i in 0..n-1 is ``np.interp(i, centres, c)`` (constant beyond the first
     and last centre), computed with repeats instead of a search per sample. With ``slope``
     (per sample, one per row) the ends continue along that slope instead of staying constant,
@@ -195,12 +203,7 @@ def _resample_rows(t, x, fs: float, max_gap: float = np.inf, flag=None) -> _Resa
     frac = (t_u - left) / (right - left)
     x0 = x[:, j]
     x_u = x0 + frac * (x[:, j + 1] - x0)
-    if max_step <= max_gap:
-        gap = np.zeros(m, dtype=bool)
-    else:
-        # As gap_mask: a grid sample on (or within rounding of) a raw one is measured.
-        eps = 1e-6 * max_gap
-        gap = ((right - left) > max_gap) & (t_u - left > eps) & (right - t_u > eps)
+    gap = np.zeros(m, dtype=bool) if max_step <= max_gap else _bridged(left, right, t_u, max_gap)
     if flag is not None:
         flag = (flag[j] & (frac < 1.0)) | (flag[j + 1] & (frac > 0.0))
     return _Resampled(t_u, x_u, gap, flag, max_step)
@@ -226,9 +229,14 @@ def gap_mask(t, t_u, max_gap: float) -> np.ndarray:
     t = np.unique(np.asarray(t, dtype=float)[np.isfinite(t)])
     t_u = np.asarray(t_u, dtype=float)
     j = np.clip(np.searchsorted(t, t_u, side="right"), 1, t.size - 1)
-    # A uniform sample on (or within rounding of) an original one is measured, not bridged.
+    return _bridged(t[j - 1], t[j], t_u, max_gap)
+
+
+def _bridged(left, right, t_u, max_gap: float) -> np.ndarray:
+    """Whether ``t_u`` lies strictly inside its raw interval [left, right] longer than
+    ``max_gap``; a uniform sample on (or within rounding of) a raw one is measured."""
     eps = 1e-6 * max_gap
-    return ((t[j] - t[j - 1]) > max_gap) & (t_u - t[j - 1] > eps) & (t[j] - t_u > eps)
+    return ((right - left) > max_gap) & (t_u - left > eps) & (right - t_u > eps)
 
 
 def saturation_mask(x, limit: float | None = None, min_run: int = 3) -> np.ndarray:
@@ -254,24 +262,24 @@ def saturation_mask(x, limit: float | None = None, min_run: int = 3) -> np.ndarr
     x2 = x.reshape(x.shape[0], -1)
     if limit is not None:
         return np.any(np.abs(x2) >= limit * (1.0 - 1e-9), axis=1)
-    n = x2.shape[0]
-    marks = np.zeros(n + 1, dtype=np.int64)
-    for col in x2.T:  # a handful of channels; each pass touches only the extreme samples
+    sat = np.zeros(x2.shape[0], dtype=bool)
+    for col in x2.T:  # a handful of channels; the extremes usually occur once
         hi, lo = np.nanmax(col), np.nanmin(col)
         if not hi > lo:
             continue  # a constant channel (e.g. an axis the logger does not fill) is not clipped
-        for idx in (np.flatnonzero(col == hi), np.flatnonzero(col == lo)):
-            # Runs of consecutive indices; mark the long ones (+1 at start, -1 after the end).
-            breaks = np.flatnonzero(np.diff(idx) != 1)
-            starts = np.concatenate([[0], breaks + 1])
-            stops = np.concatenate([breaks + 1, [idx.size]])
-            long = (stops - starts) >= min_run
-            np.add.at(marks, idx[starts[long]], 1)
-            np.add.at(marks, idx[stops[long] - 1] + 1, -1)
-    return np.cumsum(marks[:-1]) > 0
+        for at_extreme in (col == hi, col == lo):
+            if np.count_nonzero(at_extreme) < min_run:
+                continue
+            starts, stops = runs(at_extreme)
+            for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+                if b - a >= min_run:
+                    sat[a:b] = True
+    return sat
 
 
-def clip_outliers(x, k: float = 8.0, max_stat_samples: int = 65536) -> np.ndarray:
+def clip_outliers(
+    x, k: float = 8.0, max_stat_samples: int = 65536, *, out=None, return_counts: bool = False
+):
     """Clip each channel to median ± k robust standard deviations (MAD-based).
 
     Parameters
@@ -282,12 +290,18 @@ def clip_outliers(x, k: float = 8.0, max_stat_samples: int = 65536) -> np.ndarra
     max_stat_samples : int
         The median and MAD are taken from at most this many evenly spaced samples (all of them
         for shorter series): their sampling error is then < 1 %, far below what ``k`` means.
+    out : array like ``x``, optional
+        Where to write the result; may be ``x`` itself (clipping in place).
+    return_counts : bool
+        Also return how many values of each channel were clipped.
 
     Returns
     -------
     array like ``x``
-        A copy with values outside the band set to its edge; a channel whose MAD is zero is
-        returned unchanged (clipping it would flatten it).
+        A copy (or ``out``) with values outside the band set to its edge; a channel whose MAD
+        is zero is returned unchanged (clipping it would flatten it).
+    counts : int array (c,)
+        Only with ``return_counts``.
 
     Examples
     --------
@@ -297,32 +311,24 @@ def clip_outliers(x, k: float = 8.0, max_stat_samples: int = 65536) -> np.ndarra
     if not k > 0:
         raise ValueError(f"k={k!r} must be positive")
     x = np.asarray(x, dtype=float)
-    sub = x[:: max(1, -(-x.shape[0] // max_stat_samples))]
-    med = np.median(sub, axis=0)
-    sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=0)
-    half = np.where(sd > 0, k * sd, np.inf)
-    return np.clip(x, med - half, med + half)
-
-
-def _clip_rows(x: np.ndarray, k: float, max_stat_samples: int = 65536, out=None):
-    """:func:`clip_outliers` of the rows of ``x`` (c, n) (into ``out`` if given, which may be
-    ``x``); also returns how many values of each row were clipped."""
-    sub = x[:, :: max(1, -(-x.shape[1] // max_stat_samples))]
-    med = np.median(sub, axis=1, keepdims=True)
-    sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=1, keepdims=True)
-    half = np.where(sd > 0, k * sd, np.inf)
-    lo, hi = (med - half)[:, 0], (med + half)[:, 0]
-    # Spikes are rare: rows whose extremes are inside the band need neither count nor clip.
     if out is None:
         out = x.copy()
     elif out is not x:
         out[...] = x
-    counts = np.zeros(x.shape[0], dtype=np.int64)
-    inside = (x.min(axis=1) >= lo) & (x.max(axis=1) <= hi)
+    # Channels as rows: contiguous passes when x is itself a transposed (c, n) array.
+    rows, out_rows = x.reshape(x.shape[0], -1).T, out.reshape(x.shape[0], -1).T
+    sub = rows[:, :: max(1, -(-rows.shape[1] // max_stat_samples))]
+    med = np.median(sub, axis=1, keepdims=True)
+    sd = _MAD_TO_SD * np.median(np.abs(sub - med), axis=1, keepdims=True)
+    half = np.where(sd > 0, k * sd, np.inf)
+    lo, hi = (med - half)[:, 0], (med + half)[:, 0]
+    # Spikes are rare: channels whose extremes are inside the band need neither count nor clip.
+    counts = np.zeros(rows.shape[0], dtype=np.int64)
+    inside = (rows.min(axis=1) >= lo) & (rows.max(axis=1) <= hi)
     for i in np.flatnonzero(~inside).tolist():
-        counts[i] = np.count_nonzero(x[i] < lo[i]) + np.count_nonzero(x[i] > hi[i])
-        np.clip(x[i], lo[i], hi[i], out=out[i])
-    return out, counts
+        counts[i] = np.count_nonzero(rows[i] < lo[i]) + np.count_nonzero(rows[i] > hi[i])
+        np.clip(rows[i], lo[i], hi[i], out=out_rows[i])
+    return (out, counts) if return_counts else out
 
 
 def _sos(fs: float, cutoff, btype: str, order: int) -> np.ndarray:
@@ -437,6 +443,7 @@ def static_bias(
     acc,
     gyro,
     *,
+    fs: float | None = None,
     window: float = 1.0,
     min_duration: float = 2.0,
     acc_tol: float = 0.3,
@@ -460,6 +467,8 @@ def static_bias(
         Accelerometer [m/s²].
     gyro : array (n, 3)
         Gyroscope [rad/s].
+    fs : float, optional
+        Sample rate [Hz]; default the reciprocal of the median step of ``t``.
     window : float
         Moving-window length [s].
     min_duration : float
@@ -476,37 +485,25 @@ def static_bias(
     StaticBias
     """
     t, acc, gyro = as_imu_arrays(t, acc, gyro)
-    fs = 1.0 / float(np.median(np.diff(t)))
-    kw = dict(window=window, min_duration=min_duration, acc_tol=acc_tol, gyro_tol=gyro_tol)
-    return _static_bias_rows(np.vstack([acc.T, gyro.T]), fs, lowpass_hz=lowpass_hz, **kw)
-
-
-def _static_bias_rows(
-    x: np.ndarray,
-    fs: float,
-    *,
-    window: float = 1.0,
-    min_duration: float = 2.0,
-    acc_tol: float = 0.3,
-    gyro_tol: float = 0.05,
-    lowpass_hz: float = 2.0,
-) -> StaticBias:
-    """:func:`static_bias` of ``x`` (6, n): the accelerometer and gyroscope channels as rows,
-    uniform at ``fs``."""
-    n = x.shape[1]
+    if fs is None:
+        fs = 1.0 / float(np.median(np.diff(t)))
+    acc_rows, gyro_rows = acc.T, gyro.T  # contiguous when the caller holds channels as rows
+    n = t.size
     # Block means at ~4 × lowpass_hz stand in for the low-pass (and make this stage cheap).
     q = max(1, int(fs / (4.0 * lowpass_hz)))
-    smooth = _block_mean_rows(x, q)
     size = max(3, int(round(window * fs / q)))
-    quiet = (_moving_sd(smooth[:3], size) < acc_tol) & (_moving_sd(smooth[3:], size) < gyro_tol)
-    # Runs of the quiet blocks, vectorised from the edges of their 0/1 sequence; a run of b
-    # blocks is q·b samples (the remainder after the last whole block is never quiet).
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], quiet.astype(np.int8), [0]])))
-    starts, stops = edges[::2], edges[1::2]
+    quiet = (_moving_sd(block_mean(acc_rows, q, axis=-1), size) < acc_tol) & (
+        _moving_sd(block_mean(gyro_rows, q, axis=-1), size) < gyro_tol
+    )
+    # A run of b quiet blocks is q·b samples (the remainder after the last whole block is
+    # never quiet).
+    starts, stops = runs(quiet)
     keep = q * (stops - starts) >= min_duration * fs
     still = np.zeros(n, dtype=bool)
     for a, b in zip(starts[keep].tolist(), stops[keep].tolist(), strict=True):
         still[a * q : b * q] = True
     if not keep.any():
         return StaticBias(False, np.zeros(3), np.full(3, np.nan), still)
-    return StaticBias(True, x[3:, still].mean(axis=1), x[:3, still].mean(axis=1), still)
+    return StaticBias(
+        True, gyro_rows[:, still].mean(axis=1), acc_rows[:, still].mean(axis=1), still
+    )

@@ -32,8 +32,7 @@ from scipy.fft import irfft, next_fast_len, rfft
 from scipy.ndimage import correlate1d, median_filter, uniform_filter1d
 from scipy.signal import find_peaks
 
-from ..signal import zero_phase_bandpass, zero_phase_lowpass
-from ..signal._preprocess import block_mean
+from ..signal import block_mean, runs, zero_phase_bandpass, zero_phase_lowpass
 from ._strokeset import QUALITY_FLAGS, StrokeSet, phase_grid
 
 __all__ = ["detect_catches", "detect_finishes", "segment"]
@@ -240,8 +239,7 @@ def _rate_blocks(i_c: np.ndarray, jump: float = 0.08, n: int = 5) -> np.ndarray:
     cand = np.abs(after - before) > np.log1p(jump)
     fit = np.abs(pad[k + n - 1] - before) + np.abs(pad[np.minimum(k + n, pad.size - 1)] - after)
     step = np.zeros(m, dtype=bool)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], cand.astype(np.int8), [0]])))
-    for start, stop in zip(edges[::2], edges[1::2], strict=True):  # one per rate change
+    for start, stop in zip(*runs(cand), strict=True):  # one per rate change
         step[start + np.argmin(fit[start:stop])] = True
     return np.cumsum(step)
 
