@@ -404,7 +404,7 @@ def _variant(imu, kind):
     t, acc, gyro = imu
     cells = [[repr(float(v)) for v in (ti, *a, *g)] for ti, a, g in zip(t, acc, gyro, strict=True)]
     header = HEADER.split(",")
-    if kind in ("nan-tokens", "crlf", "blank-line", "comment-line"):
+    if kind in ("nan-tokens", "crlf", "lone-cr", "blank-line", "comment-line"):
         for i, tok in ((40, ""), (41, "nan"), (90, "NaN"), (91, "null"), (500, "N/A")):
             cells[i][2 + i % 4] = tok
     if kind == "numbers":
@@ -425,12 +425,21 @@ def _variant(imu, kind):
         lines.insert(300, "# paused")
     if kind == "trailing-delimiter":
         lines = lines[:1] + [ln + "," for ln in lines[1:]]  # data lines only
-    nl = "\r\n" if kind == "crlf" else "\n"
+    nl = {"crlf": "\r\n", "lone-cr": "\r"}.get(kind, "\n")
     return nl.join(lines) + nl + ("\n \n" if kind == "semicolons" else ""), {}
 
 
-PLAIN = ["plain", "nan-tokens", "numbers", "extra-columns", "tabs", "semicolons", "preamble"]
-UNUSUAL = ["crlf", "blank-line", "comment-line", "trailing-delimiter"]
+PLAIN = [
+    "plain",
+    "nan-tokens",
+    "numbers",
+    "extra-columns",
+    "tabs",
+    "semicolons",
+    "preamble",
+    "crlf",
+]
+UNUSUAL = ["lone-cr", "blank-line", "comment-line", "trailing-delimiter"]
 
 
 @pytest.mark.parametrize("kind", PLAIN + UNUSUAL)
@@ -447,10 +456,8 @@ def test_csv_fast_path_reads_like_the_text_parsers(tmp_path, imu, monkeypatch, k
     monkeypatch.setattr(_imu, "_read_csv_arrow", lambda *a: calls.append(arrow(*a)) or calls[-1])
     fast = read_imu(p, **kw)
     assert (calls[0] is not None) == (kind in PLAIN)
-    # The reference: the csv-module parser that knows every cell's line (pandas' C parser, the
-    # middle path, can differ from correctly rounded values by an ulp on signed or padded cells).
+    # The reference: the csv-module parser that knows every cell's line.
     monkeypatch.setattr(_imu, "_read_csv_arrow", lambda *a: None)
-    monkeypatch.setattr(_imu, "_read_csv_fast", lambda *a: None)
     slow = read_imu(p, **kw)
     for name in ("t", "acc", "gyro", "interpolated", "saturated", "segment_starts"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))

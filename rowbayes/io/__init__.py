@@ -1,6 +1,6 @@
 """File readers: raw IMU recordings, Quiske and NK SpeedCoach per-stroke exports, FIT files.
 
-Every reader validates its input and raises :class:`rowbayes._errors.InputError` (one line:
+Every reader validates its input and raises :class:`rowbayes.InputError` (one line:
 file, row/column, problem, fix) for anything it cannot use; nothing wrong is returned silently,
 and what was cleaned is counted on the result. The readers never write files and never unpickle
 or evaluate file content.

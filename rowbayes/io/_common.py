@@ -17,7 +17,6 @@ import numpy as np
 from .._errors import InputError
 
 __all__ = [
-    "G0",
     "read_bytes",
     "decode_text",
     "csv_rows",
@@ -25,9 +24,6 @@ __all__ = [
     "snake_case",
     "locate",
 ]
-
-#: Standard gravity [m/s²] (used to convert g to m/s²).
-G0 = 9.80665
 
 # Cells that mean "no value" in numeric columns (compared lower-cased and stripped).
 _MISSING = frozenset({"", "nan", "na", "n/a", "null", "none"})

@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import InputError
-from ._common import G0, csv_rows, decode_text, fit_width, locate, parse_float_cells, read_bytes
+from ..constants import G
+from ..signal import runs, saturation_mask
+from ._common import csv_rows, decode_text, fit_width, locate, parse_float_cells, read_bytes
 
 __all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
 
@@ -22,7 +24,7 @@ __all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
 
 _TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
-_ACC_SCALE = {"m/s2": 1.0, "g": G0}
+_ACC_SCALE = {"m/s2": 1.0, "g": G}
 _GYRO_SCALE = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
 
 #: Cleaning counters every Recording from :func:`read_imu` carries (all present, maybe 0).
@@ -361,7 +363,7 @@ def _resolve(header: list[str], mapping: dict[str, str], path) -> tuple[list[int
     return idx, ignored
 
 
-# Missing-value spellings for the pandas fast path (case variants; the slow path lower-cases).
+# Missing-value spellings for pyarrow (case variants; the text parser lower-cases).
 _NA = ["", "nan", "NaN", "NAN", "na", "NA", "n/a", "N/A", "null", "NULL", "None", "none"]
 
 
@@ -378,12 +380,12 @@ def _read_csv(raw: bytes, path, mapping):
     )
     if h is None:
         raise InputError("file has no header line (only blank or '#' lines)", path=path)
-    head = lines_txt[h]
-    delim = max((",", ";", "\t"), key=head.count) if any(d in head for d in ",;\t") else ","
-    fast = _read_csv_fast(lines_txt, h, delim, path, mapping)
-    if fast is not None:
-        return fast
-    return _read_csv_slow(lines_txt, h, delim, path, mapping)
+    return _read_csv_text(lines_txt, h, _delimiter(lines_txt[h]), path, mapping)
+
+
+def _delimiter(head: str) -> str:
+    """The header's most frequent of ``,``, ``;`` and tab (``,`` if it has none)."""
+    return max((",", ";", "\t"), key=head.count) if any(d in head for d in ",;\t") else ","
 
 
 _BOM = b"\xef\xbb\xbf"
@@ -392,19 +394,23 @@ _BOM = b"\xef\xbb\xbf"
 def _read_csv_arrow(raw: bytes, path, mapping):
     """pyarrow's multi-threaded CSV parser on the bytes, for plain files.
 
-    Plain: UTF-8 with ``\\n`` line ends, no NUL, quote or ``#`` after the header (``#`` comment
-    and blank lines may precede it), every data line with the header's number of fields, and
-    every cell of our columns a number or a missing-value token. Returns None for anything
-    else, and for cells that parse but fail a check (missing time, inf, implausibly large):
-    :func:`_read_csv` then decodes the text and its other parsers either read the file the
-    same way or raise the InputError with the exact line and column. The only error raised
-    here is :func:`_resolve`'s (missing or repeated columns), with the header all parsers see.
+    Plain: UTF-8 with ``\\n`` or ``\\r\\n`` line ends, no NUL, quote or ``#`` after the
+    header (``#`` comment and blank lines may precede it), every data line with the header's
+    number of fields, and every cell of our columns a number or a missing-value token. Returns
+    None for anything else, and for cells that parse but fail a check (missing time, inf,
+    implausibly large): :func:`_read_csv` then decodes the text and :func:`_read_csv_text`
+    either reads the file the same way or raises the InputError with the exact line and
+    column. The only error raised here is :func:`_resolve`'s (missing or repeated columns),
+    with the header both parsers see.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     # Conditions under which decode_text would fail or change the text: leave those to it.
-    if b"\x00" in raw or b"\r" in raw or b'"' in raw:
+    if b"\x00" in raw or b'"' in raw:
+        return None
+    # A lone \r is a line end to the text parsers (and an editor): only \r\n is plain.
+    if b"\r" in raw and raw.count(b"\r") != raw.count(b"\r\n"):
         return None
     if not raw.isascii():
         try:
@@ -424,14 +430,14 @@ def _read_csv_arrow(raw: bytes, path, mapping):
             break
         h += 1
         start = stop + 1
-    head = line.decode("utf-8")
+    head = line.removesuffix(b"\r").decode("utf-8")
     body_start = stop + 1
-    delim = max((",", ";", "\t"), key=head.count) if any(d in head for d in ",;\t") else ","
+    delim = _delimiter(head)
     _, header = next(csv_rows(head, delim, path))
     idx, ignored = _resolve(header, mapping, path)
     # Trailing blank lines are not data (the loop touches only the file's last bytes).
     end = len(raw)
-    while end > body_start and raw[end - 1 : end] in (b" ", b"\t", b"\n"):
+    while end > body_start and raw[end - 1 : end] in (b" ", b"\t", b"\r", b"\n"):
         end -= 1
     if end <= body_start or raw.find(b"#", body_start) >= 0:
         return None
@@ -473,59 +479,7 @@ def _read_csv_arrow(raw: bytes, path, mapping):
     return t, data, lines, tuple(ignored)
 
 
-def _read_csv_fast(lines_txt, h, delim, path, mapping):
-    """pandas' C parser for plain files (no quotes, comments, blank or ragged lines).
-
-    Returns None whenever anything is unusual; the slow path then either parses the file the
-    same way or raises the InputError with the exact line and column.
-    """
-    import pandas as pd
-
-    _, header = next(csv_rows(lines_txt[h], delim, path))
-    idx, ignored = _resolve(header, mapping, path)
-    body = lines_txt[h + 1 :]
-    while body and not body[-1].strip():
-        body.pop()
-    if not body:
-        return None
-    width = len(header) - 1
-    text = "\n".join(body)
-    if '"' in text or "#" in text:
-        return None
-    # Every line has exactly `width` delimiters and none is blank: the total count matches, and
-    # the C parser below raises on any line with too many fields (so none can have too few).
-    # Exact because quotes are rejected above; vectorised instead of a per-line loop.
-    if text.count(delim) != width * len(body) or "\n\n" in text or not body[0].strip():
-        return None
-    if any(not ln.strip() for ln in (body[0], body[-1])) or "\n \n" in text:
-        return None
-    try:
-        df = pd.read_csv(
-            io.StringIO(text),
-            sep=delim,
-            header=None,
-            usecols=idx,
-            dtype=dict.fromkeys(idx, np.float64),
-            na_values=_NA,
-            keep_default_na=False,
-            engine="c",
-        )
-    except (ValueError, pd.errors.ParserError):
-        return None
-    values = df[idx].to_numpy(dtype=np.float64)
-    if (
-        values.shape != (len(body), 7)
-        or not np.isfinite(values[:, 0]).all()
-        or np.isinf(values).any()
-        or np.abs(values[:, 0]).max() > _MAX_ABS_TIME
-        or np.nan_to_num(np.abs(values[:, 1:]), nan=0.0).max() > _MAX_ABS_DATA
-    ):
-        return None
-    lines = np.arange(h + 2, h + 2 + len(body), dtype=np.int64)
-    return values[:, 0].copy(), values[:, 1:].copy(), lines, tuple(ignored)
-
-
-def _read_csv_slow(lines_txt, h, delim, path, mapping):
+def _read_csv_text(lines_txt, h, delim, path, mapping):
     """csv-module parser that knows the line of every cell (for exact error messages)."""
     body = "\n".join(lines_txt[h:])
     rows = csv_rows(body, delim, path)
@@ -639,12 +593,6 @@ def _err(problem: str, *, path, lines, i, column=None, fix=None) -> InputError:
     return InputError(prefix + problem, path=path, row=row, column=column, fix=fix)
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and stop (exclusive) indices of the True runs of a 1-D bool array."""
-    d = np.diff(np.concatenate(([0], mask.view(np.int8), [0])))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
 def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str | None:
     """Message if the median step ``dt_med`` [s] gives an unusable rate, with a unit hint."""
     fs = 1.0 / dt_med
@@ -667,6 +615,20 @@ def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str 
     return f"median time step {raw_step:.4g} {unit} means an implausible {fs:.3g} Hz{hint}"
 
 
+@dataclass(eq=False)
+class _Samples:
+    """The samples while they are cleaned: times [s], the channels as rows (6, n), and each
+    sample's 1-based file line (None for Parquet, whose messages name the data row)."""
+
+    t: np.ndarray
+    X: np.ndarray
+    lines: np.ndarray | None
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.t, self.X = self.t[mask], self.X[:, mask]
+        self.lines = None if self.lines is None else self.lines[mask]
+
+
 def _clean(
     t,
     data,
@@ -684,23 +646,59 @@ def _clean(
 ) -> Recording:
     """Validate and clean ``t`` (n,) and ``data`` (n, 6), which this function may modify.
 
-    Works on the channels as rows, ``X = data.T`` (no copy when ``data`` is itself a transposed
-    (6, n) array, as the CSV and Parquet readers return it), and skips every stage whose
-    condition a cheap reduction rules out (no NaN, no repeated stamp, no long step).
+    The stages, in order: time stamps (plausible, never backwards, repeats dropped), sample
+    rate, NaN runs, segments, units, saturation. Works on the channels as rows,
+    ``X = data.T`` (no copy when ``data`` is itself a transposed (6, n) array, as the CSV and
+    Parquet readers return it), and skips every stage whose condition a cheap reduction rules
+    out (no NaN, no repeated stamp, no long step).
     """
     cleaning = dict.fromkeys(CLEANING_KEYS, 0)
-    X = np.ascontiguousarray(np.asarray(data, dtype=np.float64).T)  # (6, n), rows contiguous
+    s = _Samples(t, np.ascontiguousarray(np.asarray(data, dtype=np.float64).T), lines)
+    dt = _time_steps(s, cleaning, path)
+    # Before the NaN runs, which need a sensible time base.
+    dt_med = _check_rate(dt, time_unit, min_rate, path)
+    interp, dt_kept = _fill_nan_runs(s, dt, max_gap, cleaning, path)
+    seg = _segments(s.t, dt_kept, dt, dt_med, max_gap, min_duration, cleaning, path)
+    for rows, scale in ((s.X[:3], _ACC_SCALE[accel_unit]), (s.X[3:], _GYRO_SCALE[gyro_unit])):
+        if scale != 1.0:
+            rows *= scale
+    if check_units:
+        _check_units(s.X[:3], s.X[3:], path=path, accel_unit=accel_unit, gyro_unit=gyro_unit)
+    # A plateau at a channel's largest or smallest value means the sensor range was hit (both
+    # ends separately: calibration offsets make the range asymmetric). The data is kept.
+    sat = saturation_mask(s.X.T, min_run=_SATURATION_RUN)
+    cleaning["saturated_samples"] = int(sat.sum())
+    # Everything above holds what Recording checks (finite, increasing, valid segments), and
+    # the arrays are this function's own: no copies, no second pass of checks.
+    return Recording._owned(
+        t=s.t,
+        acc=s.X[:3].T,
+        gyro=s.X[3:].T,
+        path=path,
+        cleaning=cleaning,
+        segment_starts=seg,
+        interpolated=interp,
+        saturated=sat,
+        ignored_columns=ignored,
+    )
+
+
+def _time_steps(s: _Samples, cleaning: dict, path) -> np.ndarray:
+    """Check the time stamps and drop repeated ones (the first row of each is kept); returns
+    the time steps [s].
+
+    Time must never go backwards: a shuffled or concatenated file is not ours to repair.
+    """
+    t = s.t
     if t.size and max(-float(t.min()), float(t.max())) > _MAX_T_SECONDS:
         i = int(np.argmax(np.abs(t) > _MAX_T_SECONDS))
         raise _err(
             f"time {t[i]:.6g} s is implausible",
             path=path,
-            lines=lines,
+            lines=s.lines,
             i=i,
             fix="check time_unit ('s', 'ms', 'us' or 'ns')",
         )
-    fix_time = "the reader does not sort: sort the file by time, or split concatenated files"
-    # 1. time must never go backwards: a shuffled or concatenated file is not ours to repair.
     dt = np.diff(t)
     dt_min = float(dt.min()) if dt.size else 1.0
     if dt_min < 0:
@@ -708,39 +706,49 @@ def _clean(
         raise _err(
             f"time goes backwards ({t[i]:.6g} s after {t[i - 1]:.6g} s)",
             path=path,
-            lines=lines,
+            lines=s.lines,
             i=i,
-            fix=fix_time,
+            fix="the reader does not sort: sort the file by time, or split concatenated files",
         )
-    # 2. repeated time stamps: keep the first row of each.
     if dt_min == 0:
         dup = np.concatenate(([False], dt == 0))
         cleaning["duplicate_timestamps_dropped"] = int(dup.sum())
-        keep = ~dup
-        t, X = t[keep], X[:, keep]
-        lines = None if lines is None else lines[keep]
-        dt = np.diff(t)
-    n = t.size
-    if n < 2:
+        s.keep(~dup)
+        dt = np.diff(s.t)
+    if s.t.size < 2:
         raise InputError(
-            f"only {n} distinct time stamp(s)", path=path, fix="pass a longer recording"
+            f"only {s.t.size} distinct time stamp(s)", path=path, fix="pass a longer recording"
         )
-    # 3. sample rate (before NaN handling, which needs a sensible time base).
-    # The median step lies between the shortest and the longest: when both give a usable rate
-    # (and no step is 1.5x the shortest, see 5.), the median itself is not needed.
-    dt_lo, dt_hi = float(dt.min()), float(dt.max())
-    dt_med, dt_rate = None, dt
-    if not (min_rate * dt_hi <= 1.0 <= _MAX_RATE * dt_lo):
-        dt_med = float(np.median(dt))
-        msg = _rate_problem(dt_med, time_unit, min_rate)
-        if msg:
-            raise InputError(msg, path=path)
-    # 4. NaN runs: interpolate the short ones per channel, drop the long ones (and split there).
+    return dt
+
+
+def _check_rate(dt: np.ndarray, time_unit, min_rate: float, path) -> float | None:
+    """InputError if the median step gives an unusable sample rate; returns the median step
+    [s], or None where it was not needed.
+
+    The median lies between the shortest and the longest step: when both give a usable rate,
+    the median itself is not needed.
+    """
+    if min_rate * float(dt.max()) <= 1.0 <= _MAX_RATE * float(dt.min()):
+        return None
+    dt_med = float(np.median(dt))
+    msg = _rate_problem(dt_med, time_unit, min_rate)
+    if msg:
+        raise InputError(msg, path=path)
+    return dt_med
+
+
+def _fill_nan_runs(s: _Samples, dt, max_gap: float, cleaning: dict, path):
+    """Interpolate the short NaN runs per channel and drop the long ones (the recording is
+    split there later); returns which samples were interpolated and the time steps after the
+    drop."""
+    n = s.t.size
     interp = np.zeros(n, dtype=bool)
-    if np.isnan(X).any():
+    if np.isnan(s.X).any():
+        t = s.t
         drop = np.zeros(n, dtype=bool)
-        for col in X:
-            starts, stops = _runs(np.isnan(col))
+        for col in s.X:
+            starts, stops = runs(np.isnan(col))
             for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
                 if a == 0 or b == n or t[b] - t[a - 1] > max_gap:
                     drop[a:b] = True
@@ -749,27 +757,33 @@ def _clean(
                     interp[a:b] = True
         if drop.any():
             cleaning["nan_samples_dropped"] = int(drop.sum())
-            keep = ~drop
-            t, X, interp = t[keep], X[:, keep], interp[keep]
-            lines = None if lines is None else lines[keep]
-            if t.size < 2:
+            s.keep(~drop)
+            interp = interp[~drop]
+            if s.t.size < 2:
                 raise InputError(
                     "no usable samples: the data columns are (almost) all empty", path=path
                 )
-            dt = np.diff(t)
+            dt = np.diff(s.t)
     cleaning["nan_interpolated"] = int(interp.sum())
-    # 5. segments: split where a time step exceeds max_gap (dropped NaN runs or lost samples).
+    return interp, dt
+
+
+def _segments(t, dt, dt_rate, dt_med, max_gap, min_duration, cleaning: dict, path) -> np.ndarray:
+    """First sample of each contiguous segment: the recording is split where a time step
+    ``dt`` exceeds ``max_gap`` (dropped NaN runs or lost samples). Also counts the short gaps:
+    steps above 1.5x the median of ``dt_rate`` (the steps before NaN runs were dropped) but
+    within ``max_gap``."""
     long_step = dt > max_gap
     cuts = np.flatnonzero(long_step) + 1 if long_step.any() else np.zeros(0, dtype=np.int64)
     cleaning["segments_split"] = int(cuts.size)
-    if dt_med is None and float(dt.max()) > 1.5 * dt_lo:
+    # No step 1.5x the shortest: none is 1.5x the median either, which is then not needed.
+    if dt_med is None and float(dt.max()) > 1.5 * float(dt_rate.min()):
         dt_med = float(np.median(dt_rate))
     if dt_med is not None:
         cleaning["short_time_gaps"] = int(np.count_nonzero((dt > 1.5 * dt_med) & ~long_step))
     seg = np.concatenate(([0], cuts)).astype(np.int64)
     bounds = np.concatenate((seg, [t.size]))
-    seg_dur = t[bounds[1:] - 1] - t[bounds[:-1]]
-    longest = float(seg_dur.max())
+    longest = float((t[bounds[1:] - 1] - t[bounds[:-1]]).max())
     if longest < min_duration:
         extra = (
             f" (longest of {seg.size} segments between gaps > {max_gap:g} s)"
@@ -782,70 +796,7 @@ def _clean(
             path=path,
             fix="pass a longer recording",
         )
-    # 6. units (rows of X: ax, ay, az, gx, gy, gz).
-    for rows, scale in (
-        (slice(0, 3), _ACC_SCALE[accel_unit]),
-        (slice(3, 6), _GYRO_SCALE[gyro_unit]),
-    ):
-        if scale != 1.0:
-            X[rows] *= scale
-    if check_units:
-        _check_units(X[:3], X[3:], path=path, accel_unit=accel_unit, gyro_unit=gyro_unit)
-    # 7. saturation: a plateau at a channel's largest or smallest value means the sensor range
-    # was hit. Both ends separately, because calibration offsets make the range asymmetric.
-    sat = np.zeros(t.size, dtype=bool)
-    for x, lo, hi in zip(X, X.min(axis=1), X.max(axis=1), strict=True):
-        if lo == hi:  # a constant (dead) channel is not saturated
-            continue
-        for v in (lo, hi):
-            at = np.flatnonzero(x == v)  # usually one sample
-            if at.size < _SATURATION_RUN:
-                continue
-            brk = np.flatnonzero(np.diff(at) != 1) + 1  # runs of consecutive indices
-            for a, b in zip([0, *brk.tolist()], [*brk.tolist(), at.size], strict=True):
-                if b - a >= _SATURATION_RUN:
-                    sat[at[a] : at[b - 1] + 1] = True
-    cleaning["saturated_samples"] = int(sat.sum())
-    # Everything above holds what Recording checks (finite, increasing, valid segments), and
-    # the arrays are this function's own: no copies, no second pass of checks.
-    return Recording._owned(
-        t=t,
-        acc=X[:3].T,
-        gyro=X[3:].T,
-        path=path,
-        cleaning=cleaning,
-        segment_starts=seg,
-        interpolated=interp,
-        saturated=sat,
-        ignored_columns=ignored,
-    )
-
-
-def _norm2_rows(v: np.ndarray) -> np.ndarray:
-    """Squared Euclidean norm of the columns of a (3, n) array (a new array)."""
-    s = v[0] * v[0]
-    s += v[1] * v[1]
-    s += v[2] * v[2]
-    return s
-
-
-def _norm_quantiles(v: np.ndarray, qs) -> list[float]:
-    """Quantiles (numpy's default, linear) of the column norms of a (3, n) array.
-
-    The squared norms are partitioned in place at the few order statistics needed and only
-    those are square-rooted: the norm is monotone in its square.
-    """
-    s = _norm2_rows(v)
-    n = s.size
-    pos = [q * (n - 1) for q in qs]
-    ks = sorted({int(np.floor(p)) for p in pos} | {int(np.ceil(p)) for p in pos})
-    s.partition(ks)
-    x = {k: float(np.sqrt(s[k])) for k in ks}
-    out = []
-    for p in pos:
-        lo, hi = int(np.floor(p)), int(np.ceil(p))
-        out.append(x[lo] + (p - lo) * (x[hi] - x[lo]))
-    return out
+    return seg
 
 
 def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
@@ -854,9 +805,9 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
     ``acc`` and ``gyro`` are (3, n): the channels as rows.
     """
     # Median, not mean: a few spikes (oar clunks, knocks) must not decide the unit.
-    (a,) = _norm_quantiles(acc, [0.5])
+    a = float(np.median(np.linalg.norm(acc, axis=0)))
     skip = "pass check_units=False to skip this check"
-    if not (G0 / 2.5 <= a <= 2.5 * G0):
+    if not (G / 2.5 <= a <= 2.5 * G):
         if accel_unit == "m/s2" and 1 / 2.5 <= a <= 2.5:
             raise InputError(
                 f"median |a| is {a:.3g}, close to 1 rather than 9.81 m/s²: the accelerometer "
@@ -865,9 +816,9 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
                 column="ax, ay, az",
                 fix="pass accel_unit='g' (this reader needs raw accelerations with gravity)",
             )
-        if accel_unit == "g" and G0 / 2.5 <= a / G0 <= 2.5 * G0:
+        if accel_unit == "g" and G / 2.5 <= a / G <= 2.5 * G:
             raise InputError(
-                f"median |a| is {a / G0:.3g} g in the file's values, i.e. {a:.3g} m/s²: the "
+                f"median |a| is {a / G:.3g} g in the file's values, i.e. {a:.3g} m/s²: the "
                 "accelerometer columns look like m/s² already",
                 path=path,
                 column="ax, ay, az",
@@ -880,7 +831,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
             column="ax, ay, az",
             fix=f"check accel_unit, or {skip}",
         )
-    w_med, w_99 = _norm_quantiles(gyro, [0.5, 0.99])
+    w_med, w_99 = np.quantile(np.linalg.norm(gyro, axis=0), [0.5, 0.99]).tolist()
     # No boat turns at 20 rad/s (1150 deg/s); 70 rad/s is beyond any gyro's range in rad/s.
     if w_med > 20.0 or w_99 > 70.0:
         if gyro_unit == "rad/s":

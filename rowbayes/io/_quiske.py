@@ -24,7 +24,8 @@ from typing import ClassVar
 import numpy as np
 
 from .._errors import InputError
-from ._common import G0, csv_rows, decode_text, fit_width, parse_float_cells, read_bytes
+from ..constants import G
+from ._common import csv_rows, decode_text, fit_width, parse_float_cells, read_bytes
 
 __all__ = ["QuiskeStrokes", "read_quiske"]
 
@@ -195,28 +196,83 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
         )
     path_s = str(path)
     text = decode_text(read_bytes(path), path_s, kind="Quiske CSV")
+    sep, session, rest = _first_line(text, path_s)
+    dialect = "new" if sep == ";" else "old"
+    table = _table(rest, sep, path_s)
+    scalars = _scalars(table)
+    ts = scalars.pop("timestamp")
+    cleaning = {"boat_acc_resampled": 0, "bad_curves_set_nan": 0, "longitude_set_nan": 0}
+    curves, boat_points = _curves(
+        table, dialect, scalars["stroke_rate_spm"], on_bad_curve, cleaning
+    )
+    _drop_copied_longitude(scalars, cleaning)
+    return QuiskeStrokes(
+        path=path_s,
+        session=session,
+        dialect=dialect,
+        start_unix_s=float(ts[0]),
+        t_start=ts - ts[0],
+        stroke_rate_spm=scalars["stroke_rate_spm"],
+        gps_speed=scalars["gps_speed"],
+        distance=scalars["distance"],
+        boat_acc=curves["boat_acc"] * G,
+        boat_acc_points=boat_points,
+        oar_angle_velocity=curves["oar_angle_velocity"],
+        seat_speed=curves["seat_speed"],
+        extras={k: v for k, v in scalars.items() if k in _EXTRAS.values()},
+        cleaning=cleaning,
+        ignored_columns=table.ignored,
+    )
+
+
+def _first_line(text: str, path: str) -> tuple[str, str, str]:
+    """The separator and the session id (or URL) from ``Quiske;<id>`` / ``Quiske,<url>``,
+    and the rest of the text."""
     first, _, rest = text.partition("\n")
     if not first.startswith("Quiske"):
         raise InputError(
             f"not a Quiske export: the first line is {first[:40]!r}, expected 'Quiske;...' or "
             "'Quiske,...'",
-            path=path_s,
+            path=path,
             row=1,
         )
     sep = first[6:7]
     if sep not in (";", ","):
         if first.strip() != "Quiske":
             raise InputError(
-                "not a Quiske export: expected ';' or ',' after 'Quiske'", path=path_s, row=1
+                "not a Quiske export: expected ';' or ',' after 'Quiske'", path=path, row=1
             )
         sep = ";" if ";" in rest.partition("\n")[0] else ","
-    dialect = "new" if sep == ";" else "old"
-    session = first[7:].split(sep)[0].strip()
-    rows = csv_rows(rest, sep, path_s)
+    return sep, first[7:].split(sep)[0].strip(), rest
+
+
+@dataclass(frozen=True)
+class _Table:
+    """The rows of an export below its first line, as text cells."""
+
+    path: str
+    header: list[str]  # as written
+    col: dict[str, int]  # lower-cased header -> index
+    ignored: tuple[str, ...]
+    records: list[list[str]]  # the data rows, each cut to the header's width
+    lines: np.ndarray  # 1-based file line of each record
+
+    def cells(self, h: str) -> list[str]:
+        j = self.col[h]
+        return [r[j] for r in self.records]
+
+    def name(self, h: str) -> str:
+        """The column's name as written in the file (for messages)."""
+        return self.header[self.col[h]].strip()
+
+
+def _table(rest: str, sep: str, path: str) -> _Table:
+    """Header (required columns checked) and data rows of the text after the first line."""
+    rows = csv_rows(rest, sep, path)
     try:
         rel, header = next(rows)
     except StopIteration:
-        raise InputError("no header line after the first line", path=path_s, row=2) from None
+        raise InputError("no header line after the first line", path=path, row=2) from None
     header_line = rel + 1
     low = [h.strip().lower() for h in header]
     col = {}
@@ -225,51 +281,44 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
             continue  # unnamed (padding) columns
         if h in col:
             raise InputError(
-                "column appears twice in the header", path=path_s, row=header_line, column=h
+                "column appears twice in the header", path=path, row=header_line, column=h
             )
         col[h] = i
-    required = [*_SCALARS, "boat accelerator curve"]
-    missing = [h for h in required if h not in col]
+    missing = [h for h in (*_SCALARS, "boat accelerator curve") if h not in col]
     if missing:
         raise InputError(
             f"missing column(s) {', '.join(map(repr, missing))}; columns found: "
             f"{', '.join(repr(h.strip()) for h in header)}",
-            path=path_s,
+            path=path,
             row=header_line,
         )
     known = {**_SCALARS, **_EXTRAS, **_CURVES}
     ignored = tuple(header[i].strip() for i, h in enumerate(low) if h not in known and h)
-    width = len(header)
-
     records: list[list[str]] = []
     lines: list[int] = []
     for rel, row in rows:
         line = rel + 1
         if not row or all(not c.strip() for c in row):
             continue
-        row = fit_width(
-            row, width, path_s, line, "check the delimiter and the quotes around the curve fields"
-        )
-        records.append(row)
+        fix = "check the delimiter and the quotes around the curve fields"
+        records.append(fit_width(row, len(header), path, line, fix))
         lines.append(line)
     if not records:
-        raise InputError("no strokes (no data rows after the header)", path=path_s)
-    line_arr = np.asarray(lines, dtype=np.int64)
-    n = len(records)
+        raise InputError("no strokes (no data rows after the header)", path=path)
+    return _Table(path, header, col, ignored, records, np.asarray(lines, dtype=np.int64))
 
-    def column(h: str) -> list[str]:
-        j = col[h]
-        return [r[j] for r in records]
 
+def _scalars(table: _Table) -> dict[str, np.ndarray]:
+    """The per-stroke numbers in their plausible ranges, time stamps increasing."""
     scalars: dict[str, np.ndarray] = {}
     for h, name in {**_SCALARS, **_EXTRAS}.items():
-        if h not in col:
+        if h not in table.col:
             continue
         vals = parse_float_cells(
-            column(h),
-            path=path_s,
-            column=header[col[h]].strip(),
-            lines=line_arr,
+            table.cells(h),
+            path=table.path,
+            column=table.name(h),
+            lines=table.lines,
             allow_missing=name != "timestamp",
         )
         lo_hi = _RANGES.get(name)
@@ -279,31 +328,36 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
                 i = int(out[0])
                 raise InputError(
                     f"value {vals[i]:g} outside the plausible range {lo_hi[0]:g}..{lo_hi[1]:g}",
-                    path=path_s,
-                    row=lines[i],
-                    column=header[col[h]].strip(),
+                    path=table.path,
+                    row=int(table.lines[i]),
+                    column=table.name(h),
                 )
         scalars[name] = vals
-    ts = scalars.pop("timestamp")
+    ts = scalars["timestamp"]
     back = np.flatnonzero(np.diff(ts) <= 0)
     if back.size:
         i = int(back[0]) + 1
         raise InputError(
             f"stroke time stamp {ts[i]:.10g} s does not increase (previous {ts[i - 1]:.10g} s)",
-            path=path_s,
-            row=lines[i],
-            column=header[col["timestamp(s)"]].strip(),
+            path=table.path,
+            row=int(table.lines[i]),
+            column=table.name("timestamp(s)"),
             fix="the reader does not sort; restore the file's original order",
         )
+    return scalars
 
-    cleaning = {"boat_acc_resampled": 0, "bad_curves_set_nan": 0, "longitude_set_nan": 0}
+
+def _curves(table: _Table, dialect: str, spm: np.ndarray, on_bad_curve: str, cleaning: dict):
+    """The curves on the 200-point grid (None for a sensor the export lacks), and the number
+    of points each boat acceleration curve had in the file."""
+    n = len(table.records)
     curves: dict[str, np.ndarray | None] = {}
     boat_points = np.zeros(n, dtype=np.int64)
     for h, name in _CURVES.items():
-        if h not in col:
+        if h not in table.col:
             curves[name] = None
             continue
-        cells = column(h)
+        cells = table.cells(h)
         if name != "boat_acc" and all(not c.strip() for c in cells):
             curves[name] = None  # the column exists but this export has no such sensor
             continue
@@ -311,16 +365,14 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
         out = np.full((n, N_POINTS), np.nan)
         for i, cell in enumerate(cells):
             try:
-                pts = _parse_curve(
-                    cell, raw_samples, scalars["stroke_rate_spm"][i], _CURVE_MAX[name]
-                )
+                pts = _parse_curve(cell, raw_samples, spm[i], _CURVE_MAX[name])
             except _BadCurve as exc:
                 if on_bad_curve == "raise":
                     raise InputError(
                         str(exc),
-                        path=path_s,
-                        row=lines[i],
-                        column=header[col[h]].strip(),
+                        path=table.path,
+                        row=int(table.lines[i]),
+                        column=table.name(h),
                         fix="re-export the session, or pass on_bad_curve='nan' to keep the "
                         "stroke with this curve set to NaN",
                     ) from None
@@ -334,37 +386,21 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
                 pts = np.interp(np.arange(N_POINTS) / N_POINTS, np.arange(pts.size) / pts.size, pts)
             out[i] = pts
         curves[name] = out
+    return curves, boat_points
 
-    if "latitude_deg" in scalars and "longitude_deg" in scalars:
-        lat, lon = scalars["latitude_deg"], scalars["longitude_deg"]
-        same = ~np.isnan(lat) & (lat == lon)
-        # Old exports wrote the latitude into both columns; a real track never has lat == lon
-        # for most strokes, so those longitudes are unknown, not data.
-        if n >= 2 and same.mean() > 0.5:
-            cleaning["longitude_set_nan"] = int(same.sum())
-            lon = lon.copy()
-            lon[same] = np.nan
-            scalars["longitude_deg"] = lon
 
-    boat = curves["boat_acc"]
-    assert boat is not None
-    return QuiskeStrokes(
-        path=path_s,
-        session=session,
-        dialect=dialect,
-        start_unix_s=float(ts[0]),
-        t_start=ts - ts[0],
-        stroke_rate_spm=scalars["stroke_rate_spm"],
-        gps_speed=scalars["gps_speed"],
-        distance=scalars["distance"],
-        boat_acc=boat * G0,
-        boat_acc_points=boat_points,
-        oar_angle_velocity=curves["oar_angle_velocity"],
-        seat_speed=curves["seat_speed"],
-        extras={k: v for k, v in scalars.items() if k in _EXTRAS.values()},
-        cleaning=cleaning,
-        ignored_columns=ignored,
-    )
+def _drop_copied_longitude(scalars: dict[str, np.ndarray], cleaning: dict) -> None:
+    """Old exports wrote the latitude into both columns; a real track never has lat == lon
+    for most strokes, so those longitudes are unknown, not data."""
+    if "latitude_deg" not in scalars or "longitude_deg" not in scalars:
+        return
+    lat, lon = scalars["latitude_deg"], scalars["longitude_deg"]
+    same = ~np.isnan(lat) & (lat == lon)
+    if lat.size >= 2 and same.mean() > 0.5:
+        cleaning["longitude_set_nan"] = int(same.sum())
+        lon = lon.copy()
+        lon[same] = np.nan
+        scalars["longitude_deg"] = lon
 
 
 class _BadCurve(Exception):

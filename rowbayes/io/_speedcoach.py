@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -115,13 +116,44 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
     path_s = str(path)
     text = decode_text(read_bytes(path), path_s, kind="SpeedCoach CSV")
     rows = list(csv_rows(text, ",", path_s))
+    sec = _per_stroke_section(rows, path_s)
+    out, units, ignored = _columns(sec, path_s)
+    cleaning = {"imp_set_nan": int(_drop_absent_impeller(out))}
+    _check_time_order(out, sec.lines, path_s)
+    df = pd.DataFrame(out)
+    df.attrs = {
+        "path": path_s,
+        "info": _info(rows[: sec.start]),
+        "units": units,
+        "ignored_columns": ignored,
+        "cleaning": cleaning,
+    }
+    return df
+
+
+@dataclass(frozen=True)
+class _Section:
+    """The ``Per-Stroke Data:`` section: header and units rows, data rows as text cells."""
+
+    start: int  # index of the title row in the file's rows
+    header: list[str]
+    header_line: int
+    units: list[str]  # the units row's cells, e.g. '(Meters)'
+    units_line: int
+    data: list[list[str]]  # each cut to the header's width
+    lines: np.ndarray  # 1-based file line of each data row
+
+
+def _per_stroke_section(rows: list[tuple[int, list[str]]], path: str) -> _Section:
+    """Find the section, check its header (required columns) and units rows, and collect its
+    data rows: from after the units row up to the first blank line (next section) or EOF."""
     start = next(
         (k for k, (_, r) in enumerate(rows) if r and r[0].strip() == "Per-Stroke Data:"), None
     )
     if start is None:
         raise InputError(
             "no 'Per-Stroke Data:' section: not an NK SpeedCoach/Empower per-stroke export",
-            path=path_s,
+            path=path,
             fix="export the session from NK LiNK as CSV with per-stroke data",
         )
     # The header and the units row are the first two non-blank rows after the title.
@@ -129,7 +161,7 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
     if len(nonblank) < 2:
         raise InputError(
             "'Per-Stroke Data:' section has no header and units rows",
-            path=path_s,
+            path=path,
             row=rows[start][0],
         )
     (h_line, header), (u_line, units_row) = rows[nonblank[0]], rows[nonblank[1]]
@@ -138,7 +170,7 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
     if not all(u.startswith("(") and u.endswith(")") for u in units_row if u):
         raise InputError(
             "expected the units row (every cell in parentheses, e.g. '(Meters)')",
-            path=path_s,
+            path=path,
             row=u_line,
         )
     missing = [c for c in _REQUIRED if c not in header]
@@ -146,32 +178,35 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
         raise InputError(
             f"missing column(s) {', '.join(map(repr, missing))} in 'Per-Stroke Data:'; columns "
             f"found: {', '.join(map(repr, header))}",
-            path=path_s,
+            path=path,
             row=h_line,
         )
-    width = len(header)
-    # Data rows: from after the units row up to the first blank line (next section) or EOF.
     data: list[tuple[int, list[str]]] = []
     for ln, r in rows[nonblank[1] + 1 :]:
         if not any(c.strip() for c in r):
             if data:
                 break
             continue
-        data.append((ln, fit_width(r, width, path_s, ln)))
+        data.append((ln, fit_width(r, len(header), path, ln)))
     if not data:
-        raise InputError("'Per-Stroke Data:' section has no data rows", path=path_s, row=u_line)
+        raise InputError("'Per-Stroke Data:' section has no data rows", path=path, row=u_line)
     lines = np.array([ln for ln, _ in data], dtype=np.int64)
+    return _Section(start, header, h_line, units_row, u_line, [r for _, r in data], lines)
 
+
+def _columns(sec: _Section, path: str):
+    """The known columns in SI (name -> values), their units as written, and the names of the
+    unknown columns."""
     out: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
     ignored = []
     seen = set()
-    for j, name in enumerate(header):
+    for j, name in enumerate(sec.header):
         if not name:
             continue  # unnamed (padding) column
         if name in seen:
             raise InputError(
-                "column appears twice in the header", path=path_s, row=h_line, column=name
+                "column appears twice in the header", path=path, row=sec.header_line, column=name
             )
         seen.add(name)
         if name in _DROPPED:
@@ -180,47 +215,43 @@ def read_speedcoach(path: str | Path) -> pd.DataFrame:
             ignored.append(name)
             continue
         base, kind = _COLUMNS[name]
-        unit = units_row[j][1:-1].strip() if j < len(units_row) else ""
+        unit = sec.units[j][1:-1].strip() if j < len(sec.units) else ""
         factor = _UNITS[kind].get(unit.lower())
         if factor is None:
             raise InputError(
                 f"unexpected unit '({unit})'",
-                path=path_s,
-                row=u_line,
+                path=path,
+                row=sec.units_line,
                 column=name,
                 fix=f"expected one of {', '.join('(' + u + ')' for u in _UNITS[kind])}",
             )
-        cells = [r[j] for _, r in data]
+        cells = [r[j] for r in sec.data]
         if kind == "time":
-            vals = _parse_times(cells, path=path_s, column=name, lines=lines)
+            vals = _parse_times(cells, path=path, column=name, lines=sec.lines)
         else:
             vals = (
-                parse_float_cells(cells, path=path_s, column=name, lines=lines, missing=_MISSING)
+                parse_float_cells(cells, path=path, column=name, lines=sec.lines, missing=_MISSING)
                 * factor
             )
         col = base + _SUFFIX[kind]
         out[col] = vals
         units[col] = unit
-    cleaning = {"imp_set_nan": 0}
+    return out, units, ignored
+
+
+def _drop_absent_impeller(out: dict[str, np.ndarray]) -> bool:
+    """Set the impeller (IMP) columns to NaN where every value is 0 (no impeller fitted);
+    returns whether it did."""
     imp = [c for c in ("distance_imp_m", "speed_imp_mps", "distance_per_stroke_imp_m") if c in out]
-    if imp and all(
+    if not imp or not all(
         np.nan_to_num(out[c], nan=0.0).max(initial=0) == 0
         and np.nan_to_num(out[c], nan=0.0).min(initial=0) == 0
         for c in imp
     ):
-        for c in imp:
-            out[c] = np.full(len(data), np.nan)
-        cleaning["imp_set_nan"] = 1
-    _check_time_order(out, lines, path_s)
-    df = pd.DataFrame(out)
-    df.attrs = {
-        "path": path_s,
-        "info": _info(rows[:start]),
-        "units": units,
-        "ignored_columns": ignored,
-        "cleaning": cleaning,
-    }
-    return df
+        return False
+    for c in imp:
+        out[c] = np.full(out[c].size, np.nan)
+    return True
 
 
 def _parse_times(cells, *, path, column, lines) -> np.ndarray:
