@@ -472,7 +472,9 @@ def test_smoothness_sweep_does_what_the_model_does():
     from rowbayes.report import figure_params, smoothness_sweep
 
     sw = smoothness_sweep(figure_params("seed", "multibody"), [0.0, 1.0])
-    assert sw["jerk_rms"][1] > 1.5 * sw["jerk_rms"][0]
+    # features.jerk_rms (5 Hz band): +33 % here; the pointwise derivative at the solver's nodes
+    # rises ~90 %, but that grows without bound with resolution at the slide's jumps.
+    assert sw["jerk_rms"][1] > 1.25 * sw["jerk_rms"][0]
     assert abs(sw["omega_rms"][1] / sw["omega_rms"][0] - 1) < 0.01
     assert abs(sw["disturbance_per_m"][1] / sw["disturbance_per_m"][0] - 1) < 0.02
     assert sw["theta_rms"][1] > sw["theta_rms"][0]

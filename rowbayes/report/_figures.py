@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..sim import Params, preset, replace, simulate, steady_state
-from ..sim._forcing import shape_mean
+from ..features import channel_features, simulated_channels
+from ..sim import Params, Trajectory, preset, replace, shape_mean, simulate, steady_state
 
 __all__ = ["make_figures", "FIGURES", "figure_params", "smoothness_sweep"]
 
@@ -44,15 +44,20 @@ def smoothness_sweep(p: Params, blends) -> dict[str, np.ndarray]:
     """Steady-state disturbance metrics over the recovery blend (0 = cosine, 1 = quintic).
 
     Returns mean speed [m/s], disturbance work per metre [J/m], input work per metre [J/m],
-    pitch and pitch-rate RMS [rad, rad/s], jerk RMS [m/s³] and speed CV [-], one per blend.
+    pitch and pitch-rate RMS over the stroke [rad, rad/s], jerk RMS [m/s³] and speed CV [-],
+    one per blend. The jerk is :func:`rowbayes.features.stroke_features`' ``jerk_rms`` of the
+    stroke as the hull IMU pipeline measures it (:func:`rowbayes.features.simulated_channels`).
     """
     p = replace(p, recovery_shape="blend")
 
     def one(w):
-        st = steady_state(replace(p, recovery_blend=w))
+        q = replace(p, recovery_blend=w)
+        st = steady_state(q)
         dt = jnp.diff(st.t)
         mean = lambda x: jnp.sum(0.5 * (x[1:] + x[:-1]) * dt) / st.period  # noqa: E731
-        jerk = jnp.diff(st.a) / dt
+        feats = channel_features(
+            *simulated_channels(st, q), st.period, st.drive_fraction, n_drive=st.n_drive
+        )
         v_mean = st.v_mean
         return {
             "v_mean": v_mean,
@@ -60,7 +65,7 @@ def smoothness_sweep(p: Params, blends) -> dict[str, np.ndarray]:
             "cost_per_m": st.cost_per_distance,
             "theta_rms": jnp.sqrt(mean(st.theta**2)),
             "omega_rms": jnp.sqrt(mean(st.omega**2)),
-            "jerk_rms": jnp.sqrt(jnp.sum(jerk**2 * dt) / st.period),
+            "jerk_rms": feats["jerk_rms"],
             "cv_v": jnp.sqrt(mean((st.v - v_mean) ** 2)) / v_mean,
         }
 
@@ -72,12 +77,23 @@ def _steady_slice(n: int, frac: float = 0.35) -> slice:
     return slice(int(frac * n), n)
 
 
+def _pyplot():
+    """pyplot on the file-only Agg backend (imported when a figure is drawn, not at import)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _save(fig, path: Path) -> None:
     """Write atomically: a figure is either complete or absent."""
     from .._atomic import atomic_write
 
     fig.tight_layout()
     atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), force=True)
+    _pyplot().close(fig)
 
 
 def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
@@ -88,42 +104,54 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
     periodic steady state instead of the listing's short transients, so they show the limit
     cycle rather than a partly settled start.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
     pb = figure_params(preset_name, "baseline")
     pm = figure_params(preset_name, "multibody")
     name = f"{preset_name} preset"
-
     base = simulate(pb, 20.0, 2e-3, model="baseline")
+    draw = {
+        1: lambda: _speed_profile_figure(base, name),
+        2: lambda: _energy_budget_figure(base),
+        3: lambda: _kd_rate_sweep_figure(pb),
+        4: lambda: _speed_from_rest_figure(base, pb),
+        5: lambda: _energy_accounting_figure(base),
+        6: lambda: _sensitivity_figure(pb),
+        7: lambda: _multibody_figure(simulate(pm, 18.0, 4e-3, model="multibody"), name),
+        8: lambda: _smoothness_figure(pm),
+    }
+    paths = []
+    for k, figure in draw.items():
+        paths.append(out / FIGURES[k][0])
+        _save(figure(), paths[-1])
+    return paths
+
+
+def _speed_profile_figure(base: Trajectory, name: str):
+    """Figure 1: surge speed over the steady segment of the baseline transient."""
+    fig, ax = _pyplot().subplots()
     t, v = np.asarray(base.t), np.asarray(base.v)
     sl = _steady_slice(t.size)
-
-    # 1: steady segment speed profile
-    fig, ax = plt.subplots()
     ax.plot(t[sl], v[sl])
     ax.set(xlabel="time (s)", ylabel="surge speed v (m/s)", title=f"Baseline surge speed ({name})")
-    paths.append(out / FIGURES[1][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 2: cumulative energies on the steady segment
-    fig, ax = plt.subplots()
-    ax.plot(t[sl], np.asarray(base.E_in)[sl], label=r"$E_{in}$")
-    ax.plot(t[sl], np.asarray(base.E_drag)[sl], label=r"$E_{drag}$")
-    ax.plot(t[sl], np.asarray(base.E_k)[sl], label=r"$E_k$")
+
+def _energy_budget_figure(base: Trajectory):
+    """Figure 2: cumulative energies over the steady segment of the baseline transient."""
+    fig, ax = _pyplot().subplots()
+    sl = _steady_slice(np.asarray(base.t).size)
+    t = np.asarray(base.t)[sl]
+    ax.plot(t, np.asarray(base.E_in)[sl], label=r"$E_{in}$")
+    ax.plot(t, np.asarray(base.E_drag)[sl], label=r"$E_{drag}$")
+    ax.plot(t, np.asarray(base.E_k)[sl], label=r"$E_k$")
     ax.set(xlabel="time (s)", ylabel="energy (J)", title="Energy accounting (baseline)")
     ax.legend()
-    paths.append(out / FIGURES[2][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 3: k_d × stroke rate sweep of the steady state: mean speed and dissipation per metre
+
+def _kd_rate_sweep_figure(pb: Params):
+    """Figure 3: steady-state mean speed and dissipation per metre over k_d × stroke rate."""
     kd = pb.k_drag * np.linspace(25.0, 70.0, 24) / 40.0
     spm = np.linspace(22.0, 40.0, 24)
     KD, SPM = np.meshgrid(kd, spm, indexing="ij")
@@ -134,7 +162,7 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
 
     vm, diss = jax.vmap(sweep)(jnp.asarray(KD.ravel()), jnp.asarray(SPM.ravel()))
     vm, diss = np.asarray(vm).reshape(KD.shape), np.asarray(diss).reshape(KD.shape)
-    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axs = _pyplot().subplots(1, 2, figsize=(10, 4))
     ext = [spm[0], spm[-1], kd[0], kd[-1]]
     for a_, z, lab in ((axs[0], vm, "mean speed (m/s)"), (axs[1], diss, "dissipation (J/m)")):
         im = a_.imshow(z, aspect="auto", origin="lower", extent=ext)
@@ -142,23 +170,24 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
         fig.colorbar(im, ax=a_, label=lab)
     axs[0].set_title("Mean speed (baseline, steady state)")
     axs[1].set_title("Drag dissipation per metre")
-    paths.append(out / FIGURES[3][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 4: the whole 20 s from rest
-    fig, ax = plt.subplots()
-    ax.plot(t, v)
+
+def _speed_from_rest_figure(base: Trajectory, pb: Params):
+    """Figure 4: the whole baseline transient from rest, with the steady-state mean speed."""
+    fig, ax = _pyplot().subplots()
+    ax.plot(np.asarray(base.t), np.asarray(base.v))
     st_base = steady_state(pb, model="baseline")
     ax.axhline(float(st_base.v_mean), ls="--", c="k", lw=0.8, label="steady-state mean")
     ax.set(xlabel="time (s)", ylabel="surge speed v (m/s)", title="Baseline surge from rest")
     ax.legend()
-    paths.append(out / FIGURES[4][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 5: E_in, E_drag, ΔE_k and the closure residual
-    fig, axs = plt.subplots(2, 1, sharex=True, figsize=(6.4, 6))
+
+def _energy_accounting_figure(base: Trajectory):
+    """Figure 5: E_in, E_drag, ΔE_k and the closure residual of the baseline transient."""
+    fig, axs = _pyplot().subplots(2, 1, sharex=True, figsize=(6.4, 6))
+    t = np.asarray(base.t)
     dEk = np.asarray(base.E_k - base.E_k[0])
     axs[0].plot(t, np.asarray(base.E_in), label=r"$E_{in}$")
     axs[0].plot(t, np.asarray(base.E_drag), label=r"$E_{drag}$")
@@ -168,19 +197,18 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
     resid = (np.asarray(base.E_in - base.E_drag) - dEk) / np.maximum(np.asarray(base.E_in), 1.0)
     axs[1].plot(t, resid)
     axs[1].set(xlabel="time (s)", ylabel=r"$(E_{in}-E_{drag}-\Delta E_k)/E_{in}$")
-    paths.append(out / FIGURES[5][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 6: sensitivity to k_d, mass and rate (rate at fixed impulse per stroke)
+
+def _sensitivity_figure(pb: Params):
+    """Figure 6: sensitivity to k_d, mass and stroke rate (rate at fixed impulse per stroke)."""
     impulse = float(pb.F_peak * pb.drive_fraction * pb.period * shape_mean(pb))
-    fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
+    fig, axs = _pyplot().subplots(1, 3, figsize=(12, 3.8))
     kds = jnp.linspace(0.6, 1.8, 25) * pb.k_drag
     v_kd = jax.vmap(lambda k: steady_state(replace(pb, k_drag=k), model="baseline").v_mean)(kds)
     axs[0].plot(np.asarray(kds), np.asarray(v_kd))
     axs[0].set(xlabel=r"$k_d$ (N s$^2$ m$^{-2}$)", ylabel="mean speed (m/s)", title="Drag")
-    scales = np.array([0.8, 1.0, 1.2])
-    for sc in scales:
+    for sc in (0.8, 1.0, 1.2):
         pm_ = replace(pb, m_hull=pb.m_hull * sc, m_crew=pb.m_crew * sc)
         tr = simulate(pm_, 20.0, 2e-3, model="baseline")
         axs[1].plot(np.asarray(tr.t), np.asarray(tr.v), label=f"M = {float(pm_.m_total):.0f} kg")
@@ -199,29 +227,30 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
     ax2 = axs[2].twinx()
     ax2.plot(np.asarray(rates), np.asarray(amp), c="C1", label="speed range")
     ax2.set_ylabel("speed range max − min (m/s)", color="C1")
-    paths.append(out / FIGURES[6][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 7: multibody transient, speed / pitch / pitch rate
-    mb = simulate(pm, 18.0, 4e-3, model="multibody")
+
+def _multibody_figure(mb: Trajectory, name: str):
+    """Figure 7: surge speed, pitch and pitch rate over the steady segment of the multibody
+    transient."""
     tm = np.asarray(mb.t)
     sl = _steady_slice(tm.size)
-    fig, axs = plt.subplots(2, 1, sharex=True, figsize=(6.4, 6))
+    fig, axs = _pyplot().subplots(2, 1, sharex=True, figsize=(6.4, 6))
     axs[0].plot(tm[sl], np.asarray(mb.v)[sl])
     axs[0].set(ylabel="v (m/s)", title=f"Pitch-coupled multibody simulation ({name})")
     axs[1].plot(tm[sl], np.degrees(np.asarray(mb.theta)[sl]), label=r"pitch $\theta$ (deg)")
     axs[1].plot(tm[sl], np.degrees(np.asarray(mb.omega)[sl]), label=r"pitch rate (deg/s)")
     axs[1].set(xlabel="time (s)")
     axs[1].legend()
-    paths.append(out / FIGURES[7][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
+    return fig
 
-    # 8: recovery smoothness sweep, relative to the cosine recovery
+
+def _smoothness_figure(pm: Params):
+    """Figure 8: the recovery smoothness sweep (:func:`smoothness_sweep`), relative to the
+    cosine recovery."""
     blends = np.linspace(0.0, 1.0, 11)
     sw = smoothness_sweep(pm, blends)
-    fig, ax = plt.subplots()
+    fig, ax = _pyplot().subplots()
     for key, lab in (
         ("v_mean", "mean speed"),
         ("disturbance_per_m", "disturbance work per m"),
@@ -237,7 +266,4 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
         title="Recovery smoothness sweep (steady state)",
     )
     ax.legend(fontsize=8)
-    paths.append(out / FIGURES[8][0])
-    _save(fig, paths[-1])
-    plt.close(fig)
-    return paths
+    return fig
