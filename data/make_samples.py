@@ -34,11 +34,10 @@ def synthetic_session():
     import numpy as np
     import pandas as pd
 
-    from rowbayes.sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, synthetic_imu
+    from rowbayes.sim import preset, synthetic_session
 
-    p = preset("8+")
-    imu = corrupt_imu(jax.random.key(7), synthetic_imu(simulate(p, 120.0, 0.01), p), SEED_MOCK_REAL)
-    return pd.DataFrame({k: np.round(np.asarray(v), 6) for k, v in imu.items()})
+    imu = synthetic_session(jax.random.key(7), preset("8+"), 120.0)  # seed mock-real noise
+    return pd.DataFrame({k: np.round(v, 6) for k, v in imu.items()})
 
 
 COHORT = HERE / "seed_cohort_features.csv"
@@ -61,7 +60,7 @@ def _seed_cohort_session(k: int, blend: float, alpha: float, seconds: float):
     import jax
     import numpy as np
 
-    from rowbayes.sim import Corruption, corrupt_imu, preset, simulate, synthetic_imu
+    from rowbayes.sim import Corruption, preset, synthetic_session
 
     rng = np.random.default_rng(1000 + k)
     rate = 30.0 + rng.normal(0.0, 1.0)
@@ -76,8 +75,7 @@ def _seed_cohort_session(k: int, blend: float, alpha: float, seconds: float):
         alpha=float(alpha),
         stroke_rate_spm=rate,
     )
-    imu = synthetic_imu(simulate(p, seconds, 0.01), p)
-    imu = corrupt_imu(jax.random.key(2000 + k), imu, Corruption(**ADVANCED_MOCK_REAL))
+    imu = synthetic_session(jax.random.key(2000 + k), p, seconds, Corruption(**ADVANCED_MOCK_REAL))
     for ch, bias in _BIASES.items():
         imu[ch] = imu[ch] + bias
     truth = {

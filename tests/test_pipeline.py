@@ -9,7 +9,7 @@ from rowbayes.cli import main
 from rowbayes.features import FEATURES, simulated_curves, stroke_features
 from rowbayes.io import read_quiske
 from rowbayes.pipeline import TABLE_COLUMNS, analyze_file
-from rowbayes.sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
+from rowbayes.sim import SEED_MOCK_REAL, preset, steady_state, synthetic_session
 
 
 @pytest.mark.parametrize("name", ["quiske_per_stroke_new.csv", "quiske_per_stroke_seat.csv"])
@@ -28,12 +28,9 @@ def test_quiske_every_stroke_with_the_files_rate(data_dir, name):
 
 
 def _session(tmp_path, p, corruption, seconds=120.0, seed=0):
-    tr = simulate(p, seconds, 0.01)
-    imu = synthetic_imu(tr, p)
-    if corruption is not None:
-        imu = corrupt_imu(jax.random.key(seed), imu, corruption)
+    imu = synthetic_session(jax.random.key(seed), p, seconds, corruption)
     path = tmp_path / "A01_test.csv"
-    pd.DataFrame({k: np.asarray(v) for k, v in imu.items()}).to_csv(path, index=False)
+    pd.DataFrame(imu).to_csv(path, index=False)
     return path
 
 

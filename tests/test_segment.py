@@ -19,9 +19,8 @@ from rowbayes.sim import (
     corrupt_imu,
     preset,
     replace,
-    simulate,
     steady_state,
-    synthetic_imu,
+    synthetic_session,
 )
 from rowbayes.strokes import (
     QUALITY_FLAGS,
@@ -55,10 +54,6 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def _imu(tr, p):
-    return {k: np.asarray(v) for k, v in synthetic_imu(tr, p).items()}
-
-
 @pytest.fixture(scope="module")
 def sessions():
     """Clean IMU and true catches of each simulated session (built once)."""
@@ -66,25 +61,23 @@ def sessions():
     for name in ("seed", "8+"):
         p = preset(name)
         T = float(p.period)
-        tr = simulate(p, 120.0, 1.0 / FS)
         catches = np.arange(0.0, 120.0 + 1e-9, T)
-        out[name] = (p, _imu(tr, p), catches, np.full(catches.size, T), tr)
+        out[name] = (p, synthetic_session(None, p, 120.0, fs=FS), catches, np.full(catches.size, T))
     # A step change of rate: 60 s at one rate, then 60 s at another from the state reached
     # (both pieces hold a whole number of strokes, so the second starts at a catch).
     for name, r1, r2 in (("seed", 24.0, 36.0), ("8+", 28.0, 40.0)):
         p1 = preset(name, stroke_rate_spm=r1)
         p2 = replace(p1, stroke_rate_spm=r2)
-        tr1 = simulate(p1, 60.0, 1.0 / FS)
-        y1 = {k: float(getattr(tr1, k)[-1]) for k in ("v", "theta", "omega")}
-        tr2 = simulate(p2, 60.0, 1.0 / FS, v0=y1["v"], theta0=y1["theta"], omega0=y1["omega"])
-        a, b = _imu(tr1, p1), _imu(tr2, p2)
+        a, tr1 = synthetic_session(None, p1, 60.0, fs=FS, return_motion=True)
+        y1 = {f"{k}0": float(getattr(tr1, k)[-1]) for k in ("v", "theta", "omega")}
+        b = synthetic_session(None, p2, 60.0, fs=FS, **y1)
         imu = {k: np.concatenate([a[k], b[k][1:] + (60.0 if k == "t" else 0.0)]) for k in a}
         c1, c2 = (
             np.arange(0.0, 60.0 - 1e-9, 60.0 / r1),
             60.0 + np.arange(0.0, 60.0 + 1e-9, 60.0 / r2),
         )
         periods = np.concatenate([np.full(c1.size, 60.0 / r1), np.full(c2.size, 60.0 / r2)])
-        out[f"{name} {r1:g}->{r2:g} spm"] = (p1, imu, np.concatenate([c1, c2]), periods, None)
+        out[f"{name} {r1:g}->{r2:g} spm"] = (p1, imu, np.concatenate([c1, c2]), periods)
     return out
 
 
@@ -169,7 +162,7 @@ def _scenario_id(s):
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=_scenario_id)
 def test_catch_detection_rate_and_timing(sessions, scenario):
     name, corr, key, check = scenario
-    p, imu, true_c, true_T, _ = sessions[name]
+    p, imu, true_c, true_T = sessions[name]
     hs, ss = _run(corrupt_imu(jax.random.key(key), imu, corr))
     f1, err, rate_err = _score(ss, true_c, true_T, t_end=hs.t[-1] - true_T.max())
     assert f1 >= 0.99
@@ -183,7 +176,7 @@ def test_catch_detection_rate_and_timing(sessions, scenario):
 
 @pytest.mark.parametrize("name", ["seed", "8+"])
 def test_drive_fraction_and_finish(sessions, name):
-    p, imu, true_c, true_T, _ = sessions[name]
+    p, imu, true_c, true_T = sessions[name]
     hs, ss = _run(corrupt_imu(jax.random.key(8), imu, SEED_MOCK_REAL))
     s = ss.t_start > T_SKIP
     found = (ss.quality[s] & QUALITY_FLAGS["no_finish"]) == 0
@@ -223,7 +216,7 @@ def test_curves_match_the_periodic_stroke(sessions, name):
 
 
 def test_quality_flags(sessions):
-    p, imu, true_c, true_T, _ = sessions["8+"]
+    p, imu, true_c, true_T = sessions["8+"]
     corr = dataclasses.replace(SEED_MOCK_REAL, accel_range=4.3)
     c = corrupt_imu(jax.random.key(9), imu, corr)
     keep = (c["t"] < 50.0) | (c["t"] > 50.4)  # a 0.4 s logging gap

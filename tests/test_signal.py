@@ -29,8 +29,13 @@ from rowbayes.signal import (
     zero_phase_highpass,
     zero_phase_lowpass,
 )
-from rowbayes.sim import SEED_MOCK_REAL, Corruption, corrupt_imu, preset, simulate, synthetic_imu
-from rowbayes.sim._imu import _rotation
+from rowbayes.sim import (
+    SEED_MOCK_REAL,
+    Corruption,
+    corrupt_imu,
+    preset,
+    synthetic_session,
+)
 
 FS = 100.0
 NOISELESS = Corruption(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -47,8 +52,18 @@ def _x64():
 def session(request):
     """120 s from rest at 100 Hz: params, trajectory and clean sensor-convention IMU."""
     p = preset(request.param)
-    tr = simulate(p, 120.0, 1.0 / FS)
-    return p, tr, synthetic_imu(tr, p)
+    imu, tr = synthetic_session(None, p, 120.0, fs=FS, return_motion=True)
+    return p, tr, imu
+
+
+def _rotation(rpy):
+    """Rz(yaw) Ry(pitch) Rx(roll) from the elementary rotations (an independent reference)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
 
 
 def _arrays(imu):
@@ -312,8 +327,8 @@ def test_gravity_estimate_is_unbiased_on_a_pitching_hull():
     stroke-noise sd of check area on the seed cohort). The error's slope against tan θ is
     that residue: it must be far below 0.3 m/s²."""
     p = preset("seed", recovery_shape="blend", recovery_blend=0.4, alpha=2.5)
-    tr = simulate(p, 60.0, 1.0 / FS)
-    t, acc, gyro = _arrays(synthetic_imu(tr, p))
+    imu, tr = synthetic_session(None, p, 60.0, fs=FS, return_motion=True)
+    t, acc, gyro = _arrays(imu)
     hs = hull_signals(t, acc, gyro, FS, R=np.eye(3))
     truth = _truth(tr, hs.t)
     th = truth["theta"]

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rowbayes.constants import G
 from rowbayes.sim import (
     SEED_MOCK_REAL,
     Corruption,
@@ -15,8 +16,8 @@ from rowbayes.sim import (
     replace,
     simulate,
     synthetic_imu,
+    synthetic_session,
 )
-from rowbayes.sim._imu import G
 
 
 def _still(n=50):
@@ -36,9 +37,24 @@ def test_the_seed_convention_reads_minus_g_as_the_listing_does():
 
 
 def test_bow_up_pitch_rate_reads_negative_gy_in_the_flu_frame():
-    tr = simulate(preset("seed"), 4.0, 1e-3)
-    imu = synthetic_imu(tr, preset("seed"))
+    imu, tr = synthetic_session(None, preset("seed"), 4.0, fs=1000.0, return_motion=True)
     np.testing.assert_allclose(imu["gy"], -tr.omega)
+
+
+def test_synthetic_session_is_the_simulated_imu_plus_the_requested_noise():
+    p = preset("8+")
+    fs = 50.0
+    noise_only = Corruption(0.2, 0.015, 0.0, 0.0, 0.0, 0.0)
+    clean, tr = synthetic_session(None, p, 30.0, fs=fs, return_motion=True)
+    noisy = synthetic_session(jax.random.key(0), p, 30.0, noise_only, fs=fs)
+    np.testing.assert_allclose(np.diff(clean["t"]), 1.0 / fs, rtol=1e-9)
+    assert clean["t"][-1] == pytest.approx(30.0) and tuple(clean) == tuple(noisy)
+    np.testing.assert_array_equal(clean["ax"], np.asarray(synthetic_imu(tr, p)["ax"]))
+    np.testing.assert_array_equal(noisy["t"], clean["t"])
+    n = clean["t"].size
+    for name, sd in (("ax", 0.2), ("az", 0.2), ("gy", 0.015)):
+        # sample SD of n Gaussians: relative standard error 1/√(2n); allow 4 of them
+        assert abs(np.std(noisy[name] - clean[name]) / sd - 1) < 4 / np.sqrt(2 * n)
 
 
 def test_specific_force_matches_differentiated_sensor_position():

@@ -18,12 +18,21 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from ..constants import G
+from ._dynamics import simulate
 from ._params import Params
 
-__all__ = ["synthetic_imu", "corrupt_imu", "Corruption", "SEED_MOCK_REAL", "IMU_COLUMNS", "G"]
+__all__ = [
+    "synthetic_imu",
+    "synthetic_session",
+    "corrupt_imu",
+    "Corruption",
+    "SEED_MOCK_REAL",
+    "IMU_COLUMNS",
+]
 
-G = 9.80665  # standard gravity [m/s²]
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
 
 
@@ -124,12 +133,9 @@ SEED_MOCK_REAL = Corruption(channels=("ax", "az", "gy"))
 
 
 def _rotation(rpy) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    """Rz(yaw) Ry(pitch) Rx(roll) of ``rpy = (roll, pitch, yaw)`` [rad] (z-y-x sequence)."""
+    roll, pitch, yaw = rpy
+    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
 
 
 def corrupt_imu(key: jax.Array, imu: dict, corruption: Corruption = SEED_MOCK_REAL) -> dict:
@@ -188,3 +194,55 @@ def corrupt_imu(key: jax.Array, imu: dict, corruption: Corruption = SEED_MOCK_RE
         keep[[0, -1]] = True
         out = {k: v[keep] for k, v in out.items()}
     return {k: out[k] for k in IMU_COLUMNS}
+
+
+def synthetic_session(
+    key: jax.Array | None,
+    p: Params,
+    seconds: float,
+    corruption: Corruption | None = SEED_MOCK_REAL,
+    *,
+    fs: float = 100.0,
+    convention: Literal["sensor", "seed"] = "sensor",
+    v0: float = 0.0,
+    theta0: float = 0.0,
+    omega0: float = 0.0,
+    return_motion: bool = False,
+):
+    """A simulated rowing session as a hull IMU logs it.
+
+    :func:`~rowbayes.sim.simulate` (the multibody model, from the initial state given; from
+    rest by default) sampled at ``fs``, :func:`synthetic_imu`, then :func:`corrupt_imu`.
+
+    Parameters
+    ----------
+    key : jax.random key or None
+        Key of the corruption; None gives the clean stream.
+    p : Params
+    seconds : float
+        Duration [s].
+    corruption : Corruption or None
+        Field effects (default the seed's mock-real noise); None gives the clean stream.
+    fs : float
+        Sample rate [Hz] (the simulation's step is 1 / fs).
+    convention : ``"sensor"`` or ``"seed"``
+        See :func:`synthetic_imu`.
+    v0, theta0, omega0 : float
+        Initial surge speed [m/s], pitch [rad] and pitch rate [rad/s].
+    return_motion : bool
+        Also return the simulated :class:`~rowbayes.sim.Trajectory` (the truth).
+
+    Returns
+    -------
+    dict of NumPy arrays
+        ``t, ax, ay, az, gx, gy, gz`` (:data:`IMU_COLUMNS`; the seed's CSV schema).
+    motion : Trajectory
+        Only with ``return_motion``.
+    """
+    motion = simulate(p, seconds, 1.0 / fs, v0=v0, theta0=theta0, omega0=omega0)
+    imu = synthetic_imu(motion, p, convention)
+    if key is None or corruption is None:
+        imu = {k: np.asarray(v) for k, v in imu.items()}
+    else:
+        imu = corrupt_imu(key, imu, corruption)
+    return (imu, motion) if return_motion else imu
