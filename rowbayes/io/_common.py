@@ -22,7 +22,7 @@ __all__ = [
     "csv_rows",
     "parse_float_cells",
     "snake_case",
-    "locate",
+    "located_error",
 ]
 
 # Cells that mean "no value" in numeric columns (compared lower-cased and stripped).
@@ -106,15 +106,23 @@ def fit_width(row: list[str], width: int, path, line: int, fix: str | None = Non
     )
 
 
-def locate(lines: Sequence[int] | np.ndarray | None, i: int) -> tuple[int | None, str]:
-    """``(row, prefix)`` for the InputError of data row ``i`` (0-based).
+def located_error(
+    problem: str,
+    *,
+    path: str | Path | None,
+    lines: Sequence[int] | np.ndarray | None,
+    i: int,
+    column: str | None = None,
+    fix: str | None = None,
+) -> InputError:
+    """The InputError of data row ``i`` (0-based).
 
     Text files have line numbers; binary tables (Parquet) do not, so there the 1-based data
     row index goes into the message instead.
     """
     if lines is None:
-        return None, f"data row {i + 1}: "
-    return int(lines[i]), ""
+        return InputError(f"data row {i + 1}: {problem}", path=path, column=column, fix=fix)
+    return InputError(problem, path=path, row=int(lines[i]), column=column, fix=fix)
 
 
 def parse_float_cells(
@@ -155,15 +163,15 @@ def parse_float_cells(
     n = len(cells)
     if n == 0:
         return np.zeros(0)
+
+    def bad(i: int, problem: str, fix: str) -> InputError:
+        return located_error(problem, path=path, lines=lines, i=i, column=column, fix=fix)
+
     arr = np.asarray(cells, dtype=str)
     low = np.char.lower(np.char.strip(arr))
     is_missing = np.isin(low, list(missing))
     if is_missing.any() and not allow_missing:
-        i = int(np.argmax(is_missing))
-        row, pre = locate(lines, i)
-        raise InputError(
-            f"{pre}missing value", path=path, row=row, column=column, fix="fill in the cell"
-        )
+        raise bad(int(np.argmax(is_missing)), "missing value", "fill in the cell")
     arr = np.where(is_missing, "nan", arr)
     try:
         out = arr.astype(np.float64)
@@ -173,42 +181,19 @@ def parse_float_cells(
             try:
                 out[i] = float(c)
             except ValueError:
-                row, pre = locate(lines, i)
-                raise InputError(
-                    f"{pre}non-numeric value {str(c)[:40]!r}",
-                    path=path,
-                    row=row,
-                    column=column,
-                    fix="fix or remove the cell (leave it empty for a missing value)",
-                ) from None
+                fix = "fix or remove the cell (leave it empty for a missing value)"
+                raise bad(i, f"non-numeric value {str(c)[:40]!r}", fix) from None
     # 'nan' typed into a cell is as missing as an empty cell (float() accepts it too).
     if not allow_missing and np.isnan(out).any():
-        i = int(np.argmax(np.isnan(out)))
-        row, pre = locate(lines, i)
-        raise InputError(
-            f"{pre}missing value", path=path, row=row, column=column, fix="fill in the cell"
-        )
+        raise bad(int(np.argmax(np.isnan(out))), "missing value", "fill in the cell")
     if not allow_inf and np.isinf(out).any():
         i = int(np.argmax(np.isinf(out)))
-        row, pre = locate(lines, i)
-        raise InputError(
-            f"{pre}non-finite value {str(arr[i])[:40]!r}",
-            path=path,
-            row=row,
-            column=column,
-            fix="replace it by a measured value or leave the cell empty",
-        )
+        fix = "replace it by a measured value or leave the cell empty"
+        raise bad(i, f"non-finite value {str(arr[i])[:40]!r}", fix)
     big = np.isfinite(out) & (np.abs(out) > max_abs)
     if big.any():
         i = int(np.argmax(big))
-        row, pre = locate(lines, i)
-        raise InputError(
-            f"{pre}implausibly large value {str(arr[i])[:40]!r}",
-            path=path,
-            row=row,
-            column=column,
-            fix="fix the cell",
-        )
+        raise bad(i, f"implausibly large value {str(arr[i])[:40]!r}", "fix the cell")
     return out
 
 

@@ -16,7 +16,14 @@ import numpy as np
 from .._errors import InputError
 from ..constants import G
 from ..signal import runs, saturation_mask
-from ._common import csv_rows, decode_text, fit_width, locate, parse_float_cells, read_bytes
+from ._common import (
+    csv_rows,
+    decode_text,
+    fit_width,
+    located_error,
+    parse_float_cells,
+    read_bytes,
+)
 
 __all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
 
@@ -587,12 +594,6 @@ def _read_parquet(raw: bytes, path, mapping):
 # validation and cleaning
 
 
-def _err(problem: str, *, path, lines, i, column=None, fix=None) -> InputError:
-    """InputError locating sample ``i``: file line for CSV, data row for Parquet."""
-    row, prefix = locate(lines, i)
-    return InputError(prefix + problem, path=path, row=row, column=column, fix=fix)
-
-
 def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str | None:
     """Message if the median step ``dt_med`` [s] gives an unusable rate, with a unit hint."""
     fs = 1.0 / dt_med
@@ -617,16 +618,24 @@ def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str 
 
 @dataclass(eq=False)
 class _Samples:
-    """The samples while they are cleaned: times [s], the channels as rows (6, n), and each
-    sample's 1-based file line (None for Parquet, whose messages name the data row)."""
+    """The samples while they are cleaned: times [s], the channels as rows (6, n), each
+    sample's 1-based file line (None for Parquet, whose messages name the data row) and the
+    file."""
 
     t: np.ndarray
     X: np.ndarray
     lines: np.ndarray | None
+    path: str
 
     def keep(self, mask: np.ndarray) -> None:
         self.t, self.X = self.t[mask], self.X[:, mask]
         self.lines = None if self.lines is None else self.lines[mask]
+
+    def error(self, problem: str, i: int | None = None, fix: str | None = None) -> InputError:
+        """InputError about the file, or about its sample ``i``."""
+        if i is None:
+            return InputError(problem, path=self.path, fix=fix)
+        return located_error(problem, path=self.path, lines=self.lines, i=i, fix=fix)
 
 
 def _clean(
@@ -653,12 +662,12 @@ def _clean(
     out (no NaN, no repeated stamp, no long step).
     """
     cleaning = dict.fromkeys(CLEANING_KEYS, 0)
-    s = _Samples(t, np.ascontiguousarray(np.asarray(data, dtype=np.float64).T), lines)
-    dt = _time_steps(s, cleaning, path)
+    s = _Samples(t, np.ascontiguousarray(np.asarray(data, dtype=np.float64).T), lines, path)
+    dt = _time_steps(s, cleaning)
     # Before the NaN runs, which need a sensible time base.
-    dt_med = _check_rate(dt, time_unit, min_rate, path)
-    interp, dt_kept = _fill_nan_runs(s, dt, max_gap, cleaning, path)
-    seg = _segments(s.t, dt_kept, dt, dt_med, max_gap, min_duration, cleaning, path)
+    dt_med = _check_rate(s, dt, time_unit, min_rate)
+    interp, dt_kept = _fill_nan_runs(s, dt, max_gap, cleaning)
+    seg = _segments(s, dt_kept, dt, dt_med, max_gap, min_duration, cleaning)
     for rows, scale in ((s.X[:3], _ACC_SCALE[accel_unit]), (s.X[3:], _GYRO_SCALE[gyro_unit])):
         if scale != 1.0:
             rows *= scale
@@ -683,7 +692,7 @@ def _clean(
     )
 
 
-def _time_steps(s: _Samples, cleaning: dict, path) -> np.ndarray:
+def _time_steps(s: _Samples, cleaning: dict) -> np.ndarray:
     """Check the time stamps and drop repeated ones (the first row of each is kept); returns
     the time steps [s].
 
@@ -692,37 +701,25 @@ def _time_steps(s: _Samples, cleaning: dict, path) -> np.ndarray:
     t = s.t
     if t.size and max(-float(t.min()), float(t.max())) > _MAX_T_SECONDS:
         i = int(np.argmax(np.abs(t) > _MAX_T_SECONDS))
-        raise _err(
-            f"time {t[i]:.6g} s is implausible",
-            path=path,
-            lines=s.lines,
-            i=i,
-            fix="check time_unit ('s', 'ms', 'us' or 'ns')",
-        )
+        fix = "check time_unit ('s', 'ms', 'us' or 'ns')"
+        raise s.error(f"time {t[i]:.6g} s is implausible", i, fix)
     dt = np.diff(t)
     dt_min = float(dt.min()) if dt.size else 1.0
     if dt_min < 0:
         i = int(np.argmax(dt < 0)) + 1
-        raise _err(
-            f"time goes backwards ({t[i]:.6g} s after {t[i - 1]:.6g} s)",
-            path=path,
-            lines=s.lines,
-            i=i,
-            fix="the reader does not sort: sort the file by time, or split concatenated files",
-        )
+        fix = "the reader does not sort: sort the file by time, or split concatenated files"
+        raise s.error(f"time goes backwards ({t[i]:.6g} s after {t[i - 1]:.6g} s)", i, fix)
     if dt_min == 0:
         dup = np.concatenate(([False], dt == 0))
         cleaning["duplicate_timestamps_dropped"] = int(dup.sum())
         s.keep(~dup)
         dt = np.diff(s.t)
     if s.t.size < 2:
-        raise InputError(
-            f"only {s.t.size} distinct time stamp(s)", path=path, fix="pass a longer recording"
-        )
+        raise s.error(f"only {s.t.size} distinct time stamp(s)", fix="pass a longer recording")
     return dt
 
 
-def _check_rate(dt: np.ndarray, time_unit, min_rate: float, path) -> float | None:
+def _check_rate(s: _Samples, dt: np.ndarray, time_unit, min_rate: float) -> float | None:
     """InputError if the median step gives an unusable sample rate; returns the median step
     [s], or None where it was not needed.
 
@@ -734,11 +731,11 @@ def _check_rate(dt: np.ndarray, time_unit, min_rate: float, path) -> float | Non
     dt_med = float(np.median(dt))
     msg = _rate_problem(dt_med, time_unit, min_rate)
     if msg:
-        raise InputError(msg, path=path)
+        raise s.error(msg)
     return dt_med
 
 
-def _fill_nan_runs(s: _Samples, dt, max_gap: float, cleaning: dict, path):
+def _fill_nan_runs(s: _Samples, dt, max_gap: float, cleaning: dict):
     """Interpolate the short NaN runs per channel and drop the long ones (the recording is
     split there later); returns which samples were interpolated and the time steps after the
     drop."""
@@ -760,15 +757,13 @@ def _fill_nan_runs(s: _Samples, dt, max_gap: float, cleaning: dict, path):
             s.keep(~drop)
             interp = interp[~drop]
             if s.t.size < 2:
-                raise InputError(
-                    "no usable samples: the data columns are (almost) all empty", path=path
-                )
+                raise s.error("no usable samples: the data columns are (almost) all empty")
             dt = np.diff(s.t)
     cleaning["nan_interpolated"] = int(interp.sum())
     return interp, dt
 
 
-def _segments(t, dt, dt_rate, dt_med, max_gap, min_duration, cleaning: dict, path) -> np.ndarray:
+def _segments(s: _Samples, dt, dt_rate, dt_med, max_gap, min_duration, cleaning) -> np.ndarray:
     """First sample of each contiguous segment: the recording is split where a time step
     ``dt`` exceeds ``max_gap`` (dropped NaN runs or lost samples). Also counts the short gaps:
     steps above 1.5x the median of ``dt_rate`` (the steps before NaN runs were dropped) but
@@ -782,18 +777,17 @@ def _segments(t, dt, dt_rate, dt_med, max_gap, min_duration, cleaning: dict, pat
     if dt_med is not None:
         cleaning["short_time_gaps"] = int(np.count_nonzero((dt > 1.5 * dt_med) & ~long_step))
     seg = np.concatenate(([0], cuts)).astype(np.int64)
-    bounds = np.concatenate((seg, [t.size]))
-    longest = float((t[bounds[1:] - 1] - t[bounds[:-1]]).max())
+    bounds = np.concatenate((seg, [s.t.size]))
+    longest = float((s.t[bounds[1:] - 1] - s.t[bounds[:-1]]).max())
     if longest < min_duration:
         extra = (
             f" (longest of {seg.size} segments between gaps > {max_gap:g} s)"
             if seg.size > 1
             else ""
         )
-        raise InputError(
+        raise s.error(
             f"recording is only {longest:.3g} s long{extra}; need at least {min_duration:g} s "
             "(about three strokes)",
-            path=path,
             fix="pass a longer recording",
         )
     return seg

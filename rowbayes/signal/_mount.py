@@ -8,7 +8,7 @@ from typing import Literal
 import numpy as np
 
 from ._orientation import orientation, tilt_complementary
-from ._preprocess import block_mean, zero_phase_bandpass, zero_phase_lowpass
+from ._preprocess import as_acc_gyro, block_mean, zero_phase_bandpass, zero_phase_lowpass
 
 __all__ = ["mount_alignment", "HullMotion", "to_hull", "forward_asymmetry"]
 
@@ -200,12 +200,7 @@ def to_hull(
     (``rowbayes.sim.synthetic_imu``), so ``a = (f_x − g sin θ + z θ̈ + x θ̇²) / cos θ``; heave
     is neglected.
     """
-    acc = np.asarray(acc, dtype=float)
-    gyro = np.asarray(gyro, dtype=float)
-    if acc.shape != gyro.shape or acc.ndim != 2 or acc.shape[1] != 3:
-        raise ValueError(f"acc and gyro must have shape (n, 3), got {acc.shape}, {gyro.shape}")
-    if gyro_bias is not None:
-        gyro = gyro - np.asarray(gyro_bias, dtype=float)
+    acc, gyro = as_acc_gyro(acc, gyro, gyro_bias)
     R = np.asarray(R, dtype=float)
     # Hull-frame channels as rows (3, n), so that every later stage passes over contiguous data.
     acc_h = R @ acc.T

@@ -19,7 +19,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..constants import G
-from ._preprocess import _upsample_centres, as_imu_arrays, block_mean, zero_phase_lowpass
+from ._preprocess import (
+    _upsample_centres,
+    as_acc_gyro,
+    as_imu_arrays,
+    block_mean,
+    zero_phase_lowpass,
+)
 
 __all__ = [
     "Orientation",
@@ -144,10 +150,8 @@ def orientation(
     -------
     Orientation
     """
-    t, acc, gyro = as_imu_arrays(t, acc, gyro)
+    t, acc, gyro = as_imu_arrays(t, acc, gyro, gyro_bias)
     n = t.size
-    if gyro_bias is not None:
-        gyro = gyro - np.asarray(gyro_bias, dtype=float)
     settings = imufusion.AhrsSettings(
         sample_rate=float(fs),
         convention=imufusion.CONVENTION_NWU,
@@ -244,12 +248,7 @@ def tilt_complementary(
     100 × ``crossover_hz`` and is interpolated back, which changes nothing below the crossover
     and keeps the filter cheap on long recordings.
     """
-    acc = np.asarray(acc, dtype=float)
-    gyro = np.asarray(gyro, dtype=float)
-    if acc.shape != gyro.shape or acc.ndim != 2 or acc.shape[1] != 3:
-        raise ValueError(f"acc and gyro must have shape (n, 3), got {acc.shape}, {gyro.shape}")
-    if gyro_bias is not None:
-        gyro = gyro - np.asarray(gyro_bias, dtype=float)
+    acc, gyro = as_acc_gyro(acc, gyro, gyro_bias)
     n = acc.shape[0]
     # Channels as rows: every stage below is a pass over contiguous samples when the caller
     # holds them that way (rowbayes.signal.to_hull does).

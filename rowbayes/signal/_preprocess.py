@@ -396,15 +396,24 @@ def zero_phase_bandpass(
     return _filtfilt(sos, x, fs, low_hz, axis, padtype)
 
 
-def as_imu_arrays(t, acc, gyro) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``t`` (n,), ``acc`` and ``gyro`` (n, 3) as float arrays, or a ValueError naming shapes."""
-    t = np.asarray(t, dtype=float)
+def as_acc_gyro(acc, gyro, gyro_bias=None, n: int | None = None):
+    """``acc`` and ``gyro`` as (n, 3) float arrays, ``gyro_bias`` (3,) [rad/s] subtracted from
+    the gyro if given; a ValueError naming the shapes otherwise. No copies of float input."""
     acc = np.asarray(acc, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
-    n = t.size
+    if n is None:
+        n = acc.shape[0] if acc.ndim else -1
     if acc.shape != (n, 3) or gyro.shape != (n, 3):
         raise ValueError(f"acc and gyro must have shape ({n}, 3), got {acc.shape}, {gyro.shape}")
-    return t, acc, gyro
+    if gyro_bias is not None:
+        gyro = gyro - np.asarray(gyro_bias, dtype=float)
+    return acc, gyro
+
+
+def as_imu_arrays(t, acc, gyro, gyro_bias=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t`` (n,) and :func:`as_acc_gyro` of ``acc`` and ``gyro`` with n samples."""
+    t = np.asarray(t, dtype=float)
+    return (t, *as_acc_gyro(acc, gyro, gyro_bias, n=t.size))
 
 
 @dataclass(frozen=True)
