@@ -12,6 +12,7 @@ import pytest
 
 from rowbayes.signal import (
     G,
+    block_mean,
     clip_outliers,
     forward_asymmetry,
     gap_mask,
@@ -21,6 +22,7 @@ from rowbayes.signal import (
     quaternion_to_euler,
     quaternion_to_matrix,
     resample_uniform,
+    runs,
     saturation_mask,
     static_bias,
     tilt_complementary,
@@ -146,6 +148,21 @@ def test_clip_outliers_clips_spikes_only():
     untouched[100, 0] = untouched[200, 1] = False
     np.testing.assert_array_equal(y[untouched], x[untouched])
     np.testing.assert_array_equal(clip_outliers(np.ones(10)), np.ones(10))  # MAD 0: unchanged
+    # In place on channel rows (how hull_signals calls it), counting what was clipped.
+    rows = np.ascontiguousarray(x.T)
+    same, counts = clip_outliers(rows.T, k=6.0, out=rows.T, return_counts=True)
+    assert np.shares_memory(same, rows) and counts.tolist() == [1, 1]
+    np.testing.assert_array_equal(rows.T, y)
+
+
+def test_block_mean_and_runs():
+    x = np.arange(14.0).reshape(7, 2)  # 7 samples of 2 channels
+    np.testing.assert_array_equal(block_mean(x, 3), [[2.0, 3.0], [8.0, 9.0]])
+    np.testing.assert_array_equal(block_mean(x.T, 3, axis=-1), block_mean(x, 3).T)
+    np.testing.assert_array_equal(block_mean(x, 1), x)
+    starts, stops = runs(np.array([1, 1, 0, 0, 1, 0, 1, 1, 1], dtype=bool))
+    assert starts.tolist() == [0, 4, 6] and stops.tolist() == [2, 5, 9]
+    assert [a.size for a in runs(np.zeros(5, dtype=bool))] == [0, 0]
 
 
 # --- filters ----------------------------------------------------------------------------------
@@ -189,6 +206,10 @@ def test_static_bias_recovers_gyro_bias_at_rest(session):
     assert not sb.still[n_rest + int(FS) : -n_rest - int(FS)].any()
     # The mean of ~1000 samples of 0.015 rad/s noise: 5 standard errors.
     np.testing.assert_allclose(sb.gyro_bias, bias, atol=5 * 0.015 / np.sqrt(sb.still.sum()))
+    # The sample rate given (as hull_signals does) instead of taken from t: the same answer.
+    given = static_bias(t_all, acc_all, gyro_all, fs=FS)
+    np.testing.assert_array_equal(given.still, sb.still)
+    np.testing.assert_allclose(given.gyro_bias, sb.gyro_bias, rtol=1e-12)
     assert not static_bias(t, acc, gyro).found  # rowing from the first sample: no rest
 
 
@@ -260,6 +281,11 @@ def test_mount_alignment_recovers_the_mounting_rotation(session):
     flipped = mount_alignment(acc, FS, forward=-R[0])
     np.testing.assert_allclose(flipped[0], -R[0], atol=1e-12)
     np.testing.assert_allclose(flipped[2], R[2], atol=1e-12)
+    # What the estimate rests on: surge dominates the horizontal plane, its lower tail longer.
+    R2, info = mount_alignment(acc, FS, return_info=True)
+    np.testing.assert_array_equal(R2, R)
+    assert info["anisotropy"] > 10 and info["forward_asymmetry"] < 0
+    assert info["forward_from"] == "asymmetry"
 
 
 def test_forward_asymmetry_sign_on_water(data_dir):
@@ -355,6 +381,10 @@ def test_hull_signals_report_and_masks(session):
     rep = hs.report
     assert rep["n_raw"] == t.size and rep["mount"]["estimated"] and rep["bias_found"] is False
     assert set(rep["clipped"]) == {"ax", "ay", "az", "gx", "gy", "gz"}
+    spiked = acc.copy()
+    spiked[[1000, 2000], 1] = 1e3  # two knocks on the port axis
+    clipped = hull_signals(t, spiked, gyro, FS, acc_range=4.0).report["clipped"]
+    assert clipped["ay"] >= rep["clipped"]["ay"] + 2
     assert rep["orientation"] == "complementary" and rep["max_gap_s"] >= 0.5
     # A given rotation is used as is.
     hs2 = hull_signals(t, acc, gyro, FS, R=hs.R)
