@@ -47,6 +47,15 @@ def _check_rate_range(rate_range) -> tuple[float, float]:
     return lo, hi
 
 
+def _vertex_offset(y0, y1, y2, *, maximum: bool = False) -> np.ndarray:
+    """Offset in [-1/2, 1/2] of the vertex of the parabola through (-1, y0), (0, y1), (1, y2)
+    from the middle point: its minimum (or ``maximum``); 0 where the points do not bend so."""
+    curv = y0 - 2 * y1 + y2
+    bends = curv < 0 if maximum else curv > 0
+    delta = np.where(bends, 0.5 * (y0 - y2) / np.where(bends, curv, 1.0), 0.0)
+    return np.clip(delta, -0.5, 0.5)
+
+
 def _local_period(x: np.ndarray, fs: float, rate_range, window_s: float, hop_s: float):
     """Stroke period and periodicity per sample, from windowed autocorrelation.
 
@@ -76,9 +85,7 @@ def _local_period(x: np.ndarray, fs: float, rate_range, window_s: float, hop_s: 
     y0, y1, y2 = acf[rows, k - 1], acf[rows, k], acf[rows, np.minimum(k + 1, lag_hi + 1)]
     # A maximum at the edge of the lag range is not a period (rate outside the range).
     interior = (k > lag_lo) & (k < lag_hi) & (y1 >= y0) & (y1 >= y2)
-    curv = y0 - 2 * y1 + y2
-    delta = np.where(curv < 0, 0.5 * (y0 - y2) / np.where(curv < 0, curv, -1.0), 0.0)
-    lag = k + np.clip(delta, -0.5, 0.5)
+    lag = k + _vertex_offset(y0, y1, y2, maximum=True)
     score = np.where(interior, y1 / (1.0 - lag / W), 0.0)
     centres = starts + 0.5 * (W - 1)
     idx = np.arange(n)
@@ -99,10 +106,7 @@ def _refine_minima(lp: np.ndarray, i_c: np.ndarray, half: np.ndarray) -> np.ndar
     w = np.where(np.abs(offs)[None, :] <= half[:, None], lp[idx], np.inf)
     i = idx[np.arange(i_c.size), np.argmin(w, axis=1)]
     i = np.clip(i, 1, n - 2)
-    y0, y1, y2 = lp[i - 1], lp[i], lp[i + 1]
-    curv = y0 - 2 * y1 + y2
-    delta = np.where(curv > 0, 0.5 * (y0 - y2) / np.where(curv > 0, curv, 1.0), 0.0)
-    return i + np.clip(delta, -0.5, 0.5)
+    return i + _vertex_offset(lp[i - 1], lp[i], lp[i + 1])
 
 
 def detect_catches(
@@ -293,8 +297,7 @@ def _align_to_template(
         lag = new
     j = lag + K
     s0, s1, s2 = ssd[rows, np.maximum(j - 1, 0)], ssd[rows, j], ssd[rows, np.minimum(j + 1, 2 * K)]
-    curv = s0 - 2 * s1 + s2
-    frac = np.where(curv > 0, 0.5 * (s0 - s2) / np.where(curv > 0, curv, 1.0), 0.0)
+    frac = _vertex_offset(s0, s1, s2)
     # Event template on the original scale (levels matter for a minimum).
     tmpl = _running_mean(views[rows, j], n_event, block)
     h = max(2, int(round(0.08 * fs)))
@@ -305,7 +308,7 @@ def _align_to_template(
     for b in np.unique(block):
         sel = block == b
         event[sel] = _running_median_clipped(event[sel], n_event)
-    fi = i_c + lag + np.clip(frac, -0.5, 0.5) + event
+    fi = i_c + lag + frac + event
     # The catch where the rate steps ends a stroke of one rate and starts one of the other, so
     # its window matches neither block's template; time it on its own window instead.
     first = np.flatnonzero(np.diff(block) != 0) + 1
@@ -358,10 +361,7 @@ def _refine_minima_rows(Y: np.ndarray, centre: np.ndarray, half: int) -> np.ndar
     idx = np.clip(centre[:, None] + offs, 1, L - 2)
     rows = np.arange(m)
     i = idx[rows, np.argmin(Y[rows[:, None], idx], axis=1)]
-    y0, y1, y2 = Y[rows, i - 1], Y[rows, i], Y[rows, i + 1]
-    curv = y0 - 2 * y1 + y2
-    delta = np.where(curv > 0, 0.5 * (y0 - y2) / np.where(curv > 0, curv, 1.0), 0.0)
-    return i + np.clip(delta, -0.5, 0.5)
+    return i + _vertex_offset(Y[rows, i - 1], Y[rows, i], Y[rows, i + 1])
 
 
 @functools.cache
@@ -402,9 +402,7 @@ def _two_line_break(seg: np.ndarray, min_len: int = 4) -> np.ndarray:
     j = np.argmin(r, axis=1)
     rows = np.arange(m)
     r0, r1, r2 = r[rows, np.maximum(j - 1, 0)], r[rows, j], r[rows, np.minimum(j + 1, b.size - 1)]
-    curv = r0 - 2 * r1 + r2
-    delta = np.where(curv > 0, 0.5 * (r0 - r2) / np.where(curv > 0, curv, 1.0), 0.0)
-    return b[j] - 0.5 + np.clip(delta, -0.5, 0.5)
+    return b[j] - 0.5 + _vertex_offset(r0, r1, r2)
 
 
 def _jump_kernel(w: int) -> np.ndarray:
@@ -500,10 +498,9 @@ def detect_finishes(
         j = np.argmax(A, axis=1)
         a0, a1, a2 = A[rows, np.maximum(j - 1, 0)], A[rows, j], A[rows, np.minimum(j + 1, L - 1)]
         a0, a2 = np.where(np.isfinite(a0), a0, a1), np.where(np.isfinite(a2), a2, a1)
-        curv = a0 - 2 * a1 + a2
-        delta = np.where(curv < 0, 0.5 * (a0 - a2) / np.where(curv < 0, curv, -1.0), 0.0)
+        delta = _vertex_offset(a0, a1, a2, maximum=True)
         # The break at position p lies between samples p - 1 and p.
-        t_break = t[0] + (pos[rows, j] + np.clip(delta, -0.5, 0.5) - 0.5) / fs
+        t_break = t[0] + (pos[rows, j] + delta - 0.5) / fs
         # Median |J| over each window: its valid entries sort first (+inf after them).
         s = np.sort(np.where(inside, np.abs(J), np.inf), axis=1)
         k = np.count_nonzero(inside, axis=1)
