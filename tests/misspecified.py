@@ -85,7 +85,7 @@ def _forcing(t: np.ndarray, a: pd.Series):
 
 
 def integrate(athletes: pd.DataFrame, duration: float, dt: float = 2e-3) -> dict:
-    """RK4 from rest of surge v and pitch (θ, ω) for every athlete at once: arrays [time, athlete]."""
+    """RK4 from rest of surge v and pitch (θ, ω), all athletes at once: arrays [time, athlete]."""
     n_steps = int(round(duration / dt))
     t = np.arange(n_steps + 1) * dt
     half = np.arange(2 * n_steps + 1) * (dt / 2)  # RK4 evaluates at t, t + dt/2, t + dt
@@ -126,8 +126,7 @@ def sensor(motion: dict, k: int, a: pd.Series, rng: np.random.Generator, every: 
     acc, th, om, om_dot = (motion[c][sl, k] for c in ("a", "theta", "omega", "omega_dot"))
     # hull attitude: bow-up pitch θ is a rotation by −θ about the (left-pointing) y axis
     hull = Rotation.from_rotvec(np.outer(-th, [0.0, 1.0, 0.0]))
-    r = np.array([a.imu_x, 0.0, a.imu_z])
-    # world acceleration of the point: surge + d²(R r)/dt², with R r's derivatives by chain rule
+    # world acceleration of the point r = (x, 0, z): surge + d²(R r)/dt² by the chain rule
     c, s = np.cos(th), np.sin(th)
     dR = np.stack([-a.imu_x * s - a.imu_z * c, np.zeros_like(th), a.imu_x * c - a.imu_z * s], 1)
     d2R = np.stack([-a.imu_x * c + a.imu_z * s, np.zeros_like(th), -a.imu_x * s - a.imu_z * c], 1)
