@@ -52,9 +52,24 @@ def _base():
         ),
         (lambda d: d["likelihood"].update(nu=-1), "likelihood.nu", "must be positive"),
         (
-            lambda d: d["likelihood"].update(discrepancy=0),
+            lambda d: d["likelihood"].update(discrepancy=0.5),
             "likelihood.discrepancy",
-            "must be positive",
+            "must be a table",
+        ),
+        (
+            lambda d: d["likelihood"]["discrepancy"]["athlete"].update(check_area=-0.1),
+            "likelihood.discrepancy.athlete.check_area",
+            "must be >= 0",
+        ),
+        (
+            lambda d: d["likelihood"]["discrepancy"]["cohort"].update(acc_rms=0.1),
+            "likelihood.discrepancy.cohort.acc_rms",
+            "unknown key",
+        ),
+        (
+            lambda d: d["likelihood"].update(family="student_t"),
+            "likelihood.family",
+            "needs the normal family",
         ),
         (
             lambda d: d["parameters"].update(gamma={"level": "fixed", "value": 1}),
@@ -254,7 +269,14 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
 
 def test_discrepancy_is_optional_and_round_trips():
     d = _base()
-    assert parse_model_spec(d).discrepancy is None
-    d["likelihood"]["discrepancy"] = 0.5
     spec = parse_model_spec(d)
-    assert spec.discrepancy == 0.5 and spec.as_dict()["likelihood"]["discrepancy"] == 0.5
+    budget = spec.as_dict()["likelihood"]["discrepancy"]
+    assert budget["athlete"]["check_area"] == d["likelihood"]["discrepancy"]["athlete"][
+        "check_area"
+    ]
+    del d["likelihood"]["discrepancy"]["cohort"]["check_area"]  # left out: no offset
+    spec = parse_model_spec(d)
+    assert spec.discrepancy.cohort[spec.features.index("check_area")] == 0.0
+    hash(spec)  # a static jit argument
+    del d["likelihood"]["discrepancy"]
+    assert parse_model_spec(d).discrepancy is None

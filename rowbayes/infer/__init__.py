@@ -17,8 +17,10 @@ from ._fit import fit_svi as fit_svi
 from ._fit import prior_predictive as prior_predictive
 from ._model import CohortData as CohortData
 from ._model import cohort_data as cohort_data
+from ._model import features_at as features_at
 from ._model import predict_features as predict_features
 from ._model import rowing_model as rowing_model
+from ._model import to_natural as to_natural
 from ._posterior import load_datatree as load_datatree
 from ._posterior import save_datatree as save_datatree
 from ._run import METHODS as METHODS

@@ -29,6 +29,8 @@ __all__ = [
     "rowing_model",
     "observation_model",
     "predict_features",
+    "features_at",
+    "to_natural",
     "param_values",
     "population_sd",
     "PriorDraws",
@@ -238,12 +240,24 @@ def predict_features(values: dict, rate, spec: ModelSpec, basis: KinematicsBasis
         to solve the kinematics from the parameters
     """
     q = _params_at(values, rate, spec)
+    return features_at(q, spec, basis)
+
+
+def features_at(q, spec: ModelSpec, basis: KinematicsBasis | None = None):
+    """Simulator prediction of ``spec.features`` [feature] for one boat's Params ``q``: the
+    features of its periodic steady stroke as an ideal hull-IMU pipeline measures them, and
+    its mean speed as ``gps_speed``."""
     kin = None if basis is None else basis.at(q)
     st = steady_state(q, n_drive=spec.n_drive, n_recovery=spec.n_recovery, kinematics=kin)
     channels = simulated_channels(st, q)
     f = channel_features(*channels, st.period, st.drive_fraction, n_drive=st.n_drive)
     f["gps_speed"] = st.v_mean
     return jnp.stack([f[name] for name in spec.features])
+
+
+def to_natural(transform: str, u):
+    """A parameter's natural value from its value on the config's ``transform`` scale."""
+    return _inverse(transform, u)
 
 
 #: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of

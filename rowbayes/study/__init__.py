@@ -1,5 +1,7 @@
-"""Studies on the model rather than on data: simulation-based calibration, identifiability."""
+"""Studies on the model rather than on data: simulation-based calibration, error budget."""
 
+from ._budget import NUISANCES as NUISANCES
+from ._budget import simulator_budget as simulator_budget
 from ._sbc import SBCResult as SBCResult
 from ._sbc import binomial_range as binomial_range
 from ._sbc import interval_coverage as interval_coverage
