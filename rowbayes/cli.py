@@ -1,21 +1,32 @@
 """``rowbayes`` command line: a thin shell over the library.
 
-User mistakes print one line, ``rowbayes: error: ...``, and exit with status 2.
+User mistakes print one line, ``rowbayes: error: ...``, and exit with status 2. Ctrl-C
+(SIGINT) and SIGTERM print one line, remove the temporary files of writes in progress and exit
+with status 130 and 143.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
+import stat
 import sys
+import threading
 from pathlib import Path
 
 from ._errors import InputError
 
-__all__ = ["main"]
+__all__ = ["main", "run"]
 
 EXIT_USAGE = 2
 EXIT_GATE = 3  # --strict and the diagnostics gate failed
+#: Exit status per signal that ends a command: 128 + the signal number, as a shell reports it.
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+#: ``simulate`` refuses to produce more rows than this without ``--max-rows``.
+MAX_ROWS = 4_000_000
+MIN_STEPS = 4  # fewest RK4 steps / phase-grid points per stroke phase
 
 
 def _configure_jax(host_devices: int | None = None) -> None:
@@ -33,6 +44,16 @@ def _configure_jax(host_devices: int | None = None) -> None:
         try:
             os.makedirs(cache, mode=0o700, exist_ok=True)
         except OSError:  # no writable cache folder: compile every time, as without one
+            return
+        problem = _unsafe_cache(cache)
+        if problem:
+            print(
+                f"rowbayes: warning: compile cache {cache} {problem}, so it is not used "
+                "(compiled code others can write is code they can run as you); "
+                "fix: chmod go-w it, or set ROWBAYES_COMPILE_CACHE to a folder of your own "
+                "or to off",
+                file=sys.stderr,
+            )
             return
         jax.config.update("jax_compilation_cache_dir", cache)
         # keep the small programs too (JAX's default keeps only those that took >= 1 s to
@@ -54,12 +75,29 @@ def _compilation_cache_dir() -> str | None:
     return os.path.join(base, "rowbayes", "jax")
 
 
+def _unsafe_cache(folder: str) -> str | None:
+    """Why the compile-cache ``folder`` must not be used (None when it is safe): it must be
+    a folder of this user's that no one else can write to."""
+    try:
+        st = os.stat(folder)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if not stat.S_ISDIR(st.st_mode):
+        return "is not a folder"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"belongs to another user (uid {st.st_uid})"
+    if st.st_mode & 0o022:
+        return f"can be written by others (mode {stat.filemode(st.st_mode)})"
+    return None
+
+
 def _parse_set(items: list[str]) -> dict[str, object]:
-    """``name=value`` pairs from ``--set``; numbers become floats, other values stay strings."""
+    """``name=value`` pairs from ``--set``; numbers become floats, other values stay strings
+    (for the parameters that take a name, e.g. ``recovery_shape=blend``)."""
     out: dict[str, object] = {}
     for item in items:
         name, sep, value = item.partition("=")
-        if not sep or not name:
+        if not sep or not name.strip():
             raise InputError(f"--set {item!r} is not name=value", fix="e.g. --set alpha=1.5")
         try:
             out[name.strip()] = float(value)
@@ -71,10 +109,41 @@ def _parse_set(items: list[str]) -> dict[str, object]:
 def _params(preset_name: str, overrides: dict[str, object]):
     from .sim import preset
 
+    base = preset(preset_name)
+    for name, value in overrides.items():
+        default = getattr(base, name, None)
+        if isinstance(value, str) and default is not None and not isinstance(default, str):
+            raise InputError(
+                f"--set {name}={value!r}: parameter {name} takes a number",
+                fix=f"e.g. --set {name}={float(default):g}",
+            )
     try:
         return preset(preset_name, **overrides)
     except (ValueError, TypeError) as err:
         raise InputError(str(err), fix="see `rowbayes simulate --help` and the README's table")
+
+
+def _check_size(duration: float, dt: float, max_rows: int) -> None:
+    """Refuse a transient run whose table would not fit in memory, before allocating it."""
+    import math
+
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"--duration {duration:g} s must be a positive number of seconds")
+    if not (math.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt {dt:g} s must be a positive number of seconds")
+    rows = math.floor(duration / dt) + 1
+    if rows > max_rows:
+        raise InputError(
+            f"--duration {duration:g} s at --dt {dt:g} s is {rows:,} rows "
+            f"(about {rows * _BYTES_PER_ROW / 1e9:.3g} GB in memory), above the limit of "
+            f"{max_rows:,} rows",
+            fix="shorten --duration, raise --dt, or raise the limit with --max-rows",
+        )
+
+
+# Memory a transient simulation needs per output row [bytes]: its 20 float64 columns as JAX
+# arrays, NumPy copies and the DataFrame, and the integrator's state history.
+_BYTES_PER_ROW = 1000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -82,12 +151,14 @@ def _cmd_simulate(args) -> int:
     import jax
     import pandas as pd
 
-    from ._atomic import check_writable, write_table
+    from ._atomic import TABLE_SUFFIXES, check_writable, write_table
     from .sim import SEED_MOCK_REAL, corrupt_imu, simulate, steady_state, synthetic_imu
 
-    out = check_writable(args.out, args.force)
+    out = check_writable(args.out, args.force, TABLE_SUFFIXES)
     if args.mock_real is not None and args.steady:
         raise InputError("--mock-real needs a transient run", fix="drop --steady")
+    if not args.steady:
+        _check_size(args.duration, args.dt, args.max_rows)
     p = _params(args.preset, _parse_set(args.set))
     try:
         if args.steady:
@@ -122,7 +193,7 @@ def _cmd_simulate(args) -> int:
 def _cmd_figures(args) -> int:
     from .report import FIGURES, make_figures
 
-    out = Path(args.out)
+    out = _output_folder(args.out)
     if out.exists() and not args.force:
         clash = [n for n, _ in FIGURES.values() if (out / n).exists()]
         if clash:
@@ -134,6 +205,21 @@ def _cmd_figures(args) -> int:
     for path in make_figures(out, args.preset):
         print(path)
     return 0
+
+
+def _output_folder(raw: str) -> Path:
+    """``--out`` of a command that writes a folder of files: an existing folder, or a new one
+    whose nearest existing parent is a folder we may write in."""
+    from ._atomic import check_folder
+
+    out = Path(raw)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out is a file, not a folder", path=out, fix="give a folder name")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    check_folder(parent)
+    return out
 
 
 def _demo_inputs() -> list[Path]:
@@ -158,7 +244,7 @@ def _cmd_demo(args) -> int:
     from .report import make_figures
     from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
 
-    out = Path(args.out)
+    out = _output_folder(args.out)
     if out.exists() and any(out.iterdir()) and not args.force:
         raise InputError(
             "demo output folder is not empty",
@@ -190,7 +276,10 @@ def _cmd_demo(args) -> int:
     write_table(summary, out / "steady_state_summary.csv", force=True)
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     p = preset("seed")
-    imu = corrupt_imu(jax.random.key(7), synthetic_imu(simulate(p, 60.0, 0.01), p), SEED_MOCK_REAL)
+    session = 60.0 if args.demo_draws >= 100 else 12.0  # a short one for the quick test
+    imu = corrupt_imu(
+        jax.random.key(7), synthetic_imu(simulate(p, session, 0.01), p), SEED_MOCK_REAL
+    )
     write_table(pd.DataFrame(imu), out / "synthetic_session_mock_real.csv", force=True)
     print(f"synthetic mock-real IMU session: {out / 'synthetic_session_mock_real.csv'}")
 
@@ -215,11 +304,11 @@ def _cmd_demo(args) -> int:
         "gps_speed",
     ]
     print(table.groupby("session_id")[cols].median().to_string(float_format=lambda x: f"{x:.4g}"))
-    _demo_fit(out)
+    _demo_fit(out, args.demo_draws)
     return 0
 
 
-def _demo_fit(out: Path) -> None:
+def _demo_fit(out: Path, draws: int = 500) -> None:
     """analyze -> fit -> summary on the shipped six-athlete cohort, against its known truth."""
     import pandas as pd
 
@@ -242,19 +331,86 @@ def _demo_fit(out: Path) -> None:
     write_table(table, out / "demo_cohort_features.csv", force=True)
     print(f"\n[analyze] demo cohort: {len(table)} strokes of {len(files)} athletes")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    fit = fit_table(table, spec, chains=4, draws=500, warmup=500, seed=0, progress=False)
+    fit = fit_table(table, spec, chains=4, draws=draws, warmup=draws, seed=0, progress=False)
     save_datatree(fit.tree, out / "demo_cohort_posterior.nc", force=True)
-    print(f"[fit] {spec.name}: NUTS 4 x 500 draws -> {out / 'demo_cohort_posterior.nc'}")
+    print(f"[fit] {spec.name}: NUTS 4 x {draws} draws -> {out / 'demo_cohort_posterior.nc'}")
     t = pd.read_csv(truth_path).set_index("athlete_id")
     truth = {(p, a): t.at[a, p] for p in t.columns for a in t.index if p != "stroke_rate_spm"}
     _print_fit(fit, truth)
 
 
+def _distinct_inputs(paths, out: Path) -> None:
+    """Refuse an input given twice (it would count twice) and an output that is an input."""
+    seen = {}
+    for p in paths:
+        try:
+            st = os.stat(p)
+        except OSError:
+            continue  # the reader says what is wrong with it
+        key = (st.st_dev, st.st_ino)
+        if key in seen:
+            also = "" if str(seen[key]) == str(p) else f" (also as {seen[key]})"
+            raise InputError(
+                f"the same file is given twice{also}; its strokes would count twice",
+                path=p,
+                fix="give each file once",
+            )
+        seen[key] = p
+    if out.exists():
+        st = os.stat(out)
+        if (st.st_dev, st.st_ino) in seen:
+            raise InputError(
+                "--out is one of the input files; it is never replaced",
+                path=out,
+                fix="write the result to another file",
+            )
+
+
+# `analyze` options -> keyword arguments of the readers (io.READER_OPTIONS)
+_READ_FLAGS = {
+    "columns": "--columns",
+    "time_unit": "--time-unit",
+    "accel_unit": "--accel-unit",
+    "gyro_unit": "--gyro-unit",
+    "check_units": "--no-unit-check",
+    "on_bad_curve": "--on-bad-curve",
+}
+
+
+def _read_options(args, path) -> dict:
+    """The reader options given on the command line, checked against ``path``'s format."""
+    from . import io
+
+    given = {
+        "columns": args.columns,
+        "time_unit": args.time_unit,
+        "accel_unit": args.accel_unit,
+        "gyro_unit": args.gyro_unit,
+        "check_units": False if args.no_unit_check else None,
+        "on_bad_curve": args.on_bad_curve,
+    }
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return {}
+    fmt = io.sniff_format(path) if args.format == "auto" else args.format
+    wrong = [k for k in given if k not in io.READER_OPTIONS[fmt]]
+    if wrong:
+        takers = sorted(f for f, opts in io.READER_OPTIONS.items() if wrong[0] in opts)
+        raise InputError(
+            f"{_READ_FLAGS[wrong[0]]} applies to {' and '.join(takers)} files, not to this "
+            f"{fmt} file",
+            path=path,
+            fix=f"drop {_READ_FLAGS[wrong[0]]}, or analyze the {fmt} files separately",
+        )
+    return given
+
+
 def _cmd_analyze(args) -> int:
-    from ._atomic import check_writable, write_table
+    from ._atomic import TABLE_SUFFIXES, check_writable, write_table
     from .pipeline import analyze_file
 
-    out = check_writable(args.out, args.force)
+    out = check_writable(args.out, args.force, TABLE_SUFFIXES)
+    _distinct_inputs(args.files, out)
     import pandas as pd
 
     frames = []
@@ -265,6 +421,7 @@ def _cmd_analyze(args) -> int:
             format=args.format,
             n_drive=args.n_drive,
             n_recovery=args.n_recovery,
+            read_options=_read_options(args, path),
         )
         frames.append(df)
         cleaned = ", ".join(f"{k}={v}" for k, v in report.items() if k != "file" and v)
@@ -275,10 +432,12 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
-def _fit_inputs(paths: list[str]):
-    """A features table from the inputs: feature tables as they are, sensor files analysed."""
+def _fit_inputs(paths: list[str], out: Path, columns):
+    """A features table from the inputs: feature tables as they are (athlete ids as text,
+    ``columns`` checked to be numbers), sensor files analysed."""
     import pandas as pd
 
+    from .infer import check_table
     from .pipeline import analyze_file
 
     frames, files = [], []
@@ -290,15 +449,28 @@ def _fit_inputs(paths: list[str]):
             raise InputError("input not found", path=p)
         else:
             files.append(p)
+    _distinct_inputs(files, out)
+    text_ids = {"athlete_id": str, "session_id": str}  # '007' stays '007', not 7
     for f in files:
         table = None
         if f.suffix.lower() in (".csv", ".parquet", ".pq"):
             try:
-                head = pd.read_parquet(f) if f.suffix.lower() != ".csv" else pd.read_csv(f, nrows=5)
+                head = (
+                    pd.read_parquet(f)
+                    if f.suffix.lower() != ".csv"
+                    else pd.read_csv(f, nrows=5, dtype=text_ids)
+                )
             except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError):
                 head = None
             if head is not None and "athlete_id" in head.columns:
-                table = pd.read_csv(f) if f.suffix.lower() == ".csv" else head
+                if f.suffix.lower() == ".csv":
+                    try:
+                        table = pd.read_csv(f, dtype=text_ids)
+                    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+                        raise InputError(f"not a readable features table ({exc})", path=f) from None
+                else:
+                    table = head
+                table = check_table(table, columns, str(f))
         if table is None:
             table, report = analyze_file(f)
             print(f"analysed {f}: {report['strokes']} strokes", file=sys.stderr)
@@ -335,13 +507,12 @@ def _print_fit(fit, truth=None) -> None:
 
 
 def _cmd_fit(args) -> int:
+    from ._atomic import check_writable
     from .infer import fit_table, load_model_spec, save_datatree
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise InputError("output exists", path=out, fix="pass --force to overwrite it")
+    out = check_writable(args.out, args.force, (".nc",))
     spec = load_model_spec(args.model)
-    table, source = _fit_inputs(args.inputs)
+    table, source = _fit_inputs(args.inputs, out, ["stroke_rate_spm", *spec.features])
     fit = fit_table(
         table,
         spec,
@@ -386,6 +557,35 @@ def _int_at_least(low: int):
     return parse
 
 
+def _holdout(text: str) -> int:
+    value = _int_at_least(0)(text)
+    if value == 1:
+        raise argparse.ArgumentTypeError("1 would hold out every stroke; use 0 (none) or K >= 2")
+    return value
+
+
+def _athlete(text: str) -> str:
+    name = text.strip()
+    if not name:
+        raise argparse.ArgumentTypeError("an athlete id must not be empty")
+    if not name.isprintable():
+        raise argparse.ArgumentTypeError(f"{text!r} holds a newline or control character")
+    return name
+
+
+def _columns(text: str) -> dict[str, str]:
+    """``t=time,ax=acc_x`` -> ``{"t": "time", "ax": "acc_x"}``."""
+    out = {}
+    for item in text.split(","):
+        ours, sep, theirs = item.partition("=")
+        if not sep or not ours.strip() or not theirs.strip():
+            raise argparse.ArgumentTypeError(
+                f"{item!r} is not NAME=FILE_COLUMN (e.g. --columns t=time,ax=acc_x)"
+            )
+        out[ours.strip()] = theirs.strip()
+    return out
+
+
 def _open_unit_interval(text: str) -> float:
     try:
         value = float(text)
@@ -426,9 +626,25 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write one periodic steady-state stroke instead of a transient",
     )
-    s.add_argument("--n-drive", type=int, default=64, help="steady state: RK4 steps on the drive")
     s.add_argument(
-        "--n-recovery", type=int, default=64, help="steady state: RK4 steps on the recovery"
+        "--n-drive",
+        type=_int_at_least(MIN_STEPS),
+        default=64,
+        help="steady state: RK4 steps on the drive",
+    )
+    s.add_argument(
+        "--n-recovery",
+        type=_int_at_least(MIN_STEPS),
+        default=64,
+        help="steady state: RK4 steps on the recovery",
+    )
+    s.add_argument(
+        "--max-rows",
+        type=_int_at_least(1),
+        default=MAX_ROWS,
+        metavar="N",
+        help=f"refuse a run longer than N rows = duration/dt + 1 (default {MAX_ROWS:,}, "
+        "about an hour at the default step)",
     )
     s.add_argument(
         "--imu-convention",
@@ -467,7 +683,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     a.add_argument("files", nargs="+", metavar="FILE")
     who = a.add_mutually_exclusive_group()
-    who.add_argument("--athlete", help="athlete id for every file")
+    who.add_argument("--athlete", type=_athlete, help="athlete id for every file")
     who.add_argument(
         "--athlete-from-filename",
         action="store_true",
@@ -478,8 +694,41 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         choices=("auto", "imu-csv", "parquet", "quiske", "speedcoach", "fit"),
     )
-    a.add_argument("--n-drive", type=int, default=32, help="phase-grid points on the drive")
-    a.add_argument("--n-recovery", type=int, default=32, help="phase-grid points on the recovery")
+    a.add_argument(
+        "--n-drive",
+        type=_int_at_least(MIN_STEPS),
+        default=32,
+        help="phase-grid points on the drive",
+    )
+    a.add_argument(
+        "--n-recovery",
+        type=_int_at_least(MIN_STEPS),
+        default=32,
+        help="phase-grid points on the recovery",
+    )
+    a.add_argument(
+        "--columns",
+        type=_columns,
+        metavar="NAME=COL,...",
+        help="IMU files: the file's column for t, ax, ay, az, gx, gy or gz, where its name "
+        "differs (e.g. t=time_ms,gx=gyro_x)",
+    )
+    a.add_argument(
+        "--time-unit", choices=("s", "ms", "us", "ns"), help="IMU files: unit of the time column"
+    )
+    a.add_argument("--accel-unit", choices=("m/s2", "g"), help="IMU files: accelerometer unit")
+    a.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), help="IMU files: gyro unit")
+    a.add_argument(
+        "--no-unit-check",
+        action="store_true",
+        help="IMU files: skip the check that values look like m/s² with gravity and rad/s",
+    )
+    a.add_argument(
+        "--on-bad-curve",
+        choices=("raise", "nan"),
+        help="Quiske files: a damaged curve is an error (raise, the default) or leaves that "
+        "stroke's curve features empty (nan)",
+    )
     a.add_argument("--out", required=True, help="output .csv or .parquet")
     a.add_argument("--force", action="store_true", help="overwrite an existing output")
     a.set_defaults(func=_cmd_analyze)
@@ -494,7 +743,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     fp.add_argument("inputs", nargs="+", metavar="INPUT")
     fp.add_argument("--model", required=True, help="model config, e.g. models/seed_hull_imu.toml")
-    fp.add_argument("--out", required=True, help="output posterior .nc")
+    fp.add_argument("--out", required=True, help="output posterior (.nc)")
     fp.add_argument("--method", choices=("nuts", "svi", "map"), default="nuts")
     fp.add_argument("--chains", type=_int_at_least(1), default=4)
     fp.add_argument("--draws", type=_int_at_least(1), default=1000)
@@ -510,10 +759,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     fp.add_argument(
         "--holdout-every",
-        type=_int_at_least(0),
+        type=_holdout,
         default=0,
         metavar="K",
-        help="leave every K-th stroke out of the fit for predictive checks",
+        help="leave every K-th stroke (K >= 2) out of the fit for predictive checks",
     )
     fp.add_argument(
         "--strict", action="store_true", help="exit with status 3 when the diagnostics gate fails"
@@ -530,20 +779,107 @@ def _parser() -> argparse.ArgumentParser:
     )
     d.add_argument("--out", default="demo_out", help="output folder")
     d.add_argument("--force", action="store_true", help="overwrite an existing demo output")
+    # NUTS draws (and warmup) of the demo fit; a small value makes the tests' demo quick
+    d.add_argument(
+        "--demo-draws", type=_int_at_least(10), default=500, help=argparse.SUPPRESS
+    )
     d.set_defaults(func=_cmd_demo)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``rowbayes`` console script; returns the exit status."""
+    """Run one command; returns the exit status (the testable entry point)."""
     args = _parser().parse_args(argv)
-    _configure_jax()
+    with _exit_on_signals():
+        _configure_jax()
+        try:
+            return args.func(args)
+        except InputError as err:
+            print(f"rowbayes: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
+
+
+def run() -> None:
+    """Entry point of the ``rowbayes`` console script: :func:`main`, then ``os._exit``.
+
+    The process ends without the interpreter's teardown, once output is flushed (every file
+    is already closed and renamed into place). That teardown runs the C++ destructors of
+    native thread pools, and Arrow's (started by its multi-threaded CSV parser, which the
+    IMU reader uses) can still have a worker alive when an error ends the command
+    milliseconds after a read: libstdc++ then aborts with "terminate called without an
+    active exception" (status 134) after the correct error line. pyarrow offers no call to
+    join its pools, so not running the teardown is the one reliable way out.
+    """
     try:
-        return args.func(args)
-    except InputError as err:
-        print(f"rowbayes: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        status = main()
+    except SystemExit as exc:  # argparse: --help (0) and usage errors (2)
+        status = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 1
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)
+    except Exception:  # a bug: the traceback, as an uncaught exception would print it
+        import traceback
+
+        traceback.print_exc()
+        status = 1
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # e.g. stdout piped into `head`, which has exited
+        status = status or 1
+    os._exit(status)
+
+
+@contextlib.contextmanager
+def _exit_on_signals():
+    """While a command runs, SIGINT (Ctrl-C) and SIGTERM end it at once: the temporary files
+    of writes in progress are removed, one line goes to stderr, and the exit status is 130 or
+    143.
+
+    Python would raise KeyboardInterrupt only between bytecodes of the main thread: not while
+    XLA runs the sampler, and lost ("Exception ignored") when it lands in a callback such as
+    JAX's garbage-collection hook, after which the command went on and wrote its output. So
+    the Python-level handler does nothing, and a watcher thread, woken by the byte the C
+    handler writes to the signal wakeup fd, ends the process.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    old_fd = signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    old = {sig: signal.signal(sig, _ignore) for sig in EXIT_SIGNAL}
+    watcher = threading.Thread(
+        target=_watch_signals, args=(read_end,), name="rowbayes-signals", daemon=True
+    )
+    watcher.start()
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        signal.set_wakeup_fd(old_fd)
+        os.close(write_end)  # the watcher reads end-of-file and returns
+        watcher.join()
+
+
+def _ignore(signum, frame) -> None:
+    """Python-level handler: the watcher thread acts on the signal (see _exit_on_signals)."""
+
+
+def _watch_signals(read_end: int) -> None:
+    from ._atomic import remove_pending
+
+    try:
+        while data := os.read(read_end, 64):
+            for signum in data:
+                if signum in EXIT_SIGNAL:
+                    remove_pending()
+                    name = signal.Signals(signum).name
+                    os.write(2, f"\nrowbayes: interrupted by {name}; stopped\n".encode())
+                    os._exit(EXIT_SIGNAL[signum])  # see run(): no teardown of native pools
+    finally:
+        os.close(read_end)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

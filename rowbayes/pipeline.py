@@ -117,14 +117,17 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
         n_recovery=n_recovery,
         catches=starts,
     )
-    keep = good[: ss.n_strokes]
+    # a stroke without a rate is dropped; one whose curve the reader set to NaN keeps its rate
+    # and speed, with NaN curve features
+    keep = np.isfinite(period)[: ss.n_strokes]
+    bad = ~good[: ss.n_strokes]
     cov = {"gps_speed": np.asarray(q.gps_speed, dtype=float)[: ss.n_strokes]}
     ss = StrokeSet(
-        curves=ss.curves[keep],
+        curves=np.where(bad[:, None, None], np.nan, ss.curves)[keep],
         n_drive=ss.n_drive,
         t_start=np.asarray(q.t_start, dtype=float)[: ss.n_strokes][keep],
         period=ss.period[keep],
-        drive_fraction=ss.drive_fraction[keep],
+        drive_fraction=np.where(bad, np.nan, ss.drive_fraction)[keep],
         quality=ss.quality[keep],
         covariates={k_: v[keep] for k_, v in cov.items()},
         channels=ss.channels,
@@ -197,16 +200,18 @@ def analyze_file(
     format: str = "auto",
     n_drive: int = 32,
     n_recovery: int = 32,
+    read_options: dict | None = None,
 ) -> tuple[pd.DataFrame, dict]:
     """Features table of one file and a report of what was read, cleaned and flagged.
 
     ``athlete_id`` defaults to the file name's part before the first ``_``; ``session_id`` to
-    the file name without extension.
+    the file name without extension. ``read_options`` go to the format's reader (e.g.
+    ``time_unit`` for :func:`~rowbayes.io.read_imu`).
     """
     path = Path(path)
     athlete_id = athlete_id or path.stem.split("_")[0]
     session_id = session_id or path.stem
-    obj = io.read(path, format=format)
+    obj = io.read(path, format=format, **(read_options or {}))
     report = {"file": str(path)}
     if isinstance(obj, io.Recording):
         ss, rep = strokes_from_recording(obj, n_drive=n_drive, n_recovery=n_recovery)

@@ -22,6 +22,7 @@ from ._posterior import load_datatree as load_datatree
 from ._posterior import save_datatree as save_datatree
 from ._run import METHODS as METHODS
 from ._run import Fit as Fit
+from ._run import check_table as check_table
 from ._run import fit_table as fit_table
 from ._run import parameter_names as parameter_names
 from ._sysid import SysIdEstimate as SysIdEstimate

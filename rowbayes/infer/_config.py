@@ -167,6 +167,8 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
     _unknown(m, {"name", "preset", "overrides"}, "model.", source)
     name = m.get("name", Path(source).stem if source else "model")
     pre = m.get("preset")
+    if pre is None:
+        raise _err(source, "model.preset", "missing", f"give one of {', '.join(PRESETS)}")
     if pre not in PRESETS:
         raise _err(source, "model.preset", f"{pre!r} is not a preset", f"use {', '.join(PRESETS)}")
     overrides = dict(_table(m, "overrides", source))
@@ -243,8 +245,8 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
                 source, f"{prefix}loc", f"must be [mean, sd] of a Normal on the {transform} scale"
             )
         loc_n = Normal(
-            _number({"m": loc[0]}, "m", prefix + "loc", source),
-            _number({"s": loc[1]}, "s", prefix + "loc", source, positive=True),
+            _number({"[0]": loc[0]}, "[0]", prefix + "loc", source),
+            _number({"[1]": loc[1]}, "[1]", prefix + "loc", source, positive=True),
         )
         scale = None
         if level == "athlete":
@@ -297,7 +299,11 @@ def load_model_spec(path: str | Path) -> ModelSpec:
         raise InputError(
             "model config not found", path=path, fix="see models/ for the shipped configs"
         ) from None
-    except (UnicodeDecodeError, IsADirectoryError):
+    except IsADirectoryError:
+        raise InputError(
+            "is a folder, not a model config", path=path, fix="give a .toml file in it"
+        ) from None
+    except UnicodeDecodeError:
         raise InputError("not a UTF-8 TOML file", path=path) from None
     try:
         d = tomllib.loads(text)

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pandas as pd
 
+from .._errors import InputError
 from ._config import ModelSpec
 from ._diagnostics import (
     GateReport,
@@ -21,7 +22,7 @@ from ._model import CohortData, PriorDraws, cohort_data, population_sd, prior_dr
 from ._posterior import to_datatree_from_samples
 from ._sysid import fit_sysid
 
-__all__ = ["Fit", "fit_table", "parameter_names", "METHODS"]
+__all__ = ["Fit", "fit_table", "check_table", "parameter_names", "METHODS"]
 
 METHODS = ("nuts", "svi", "map")
 PRIOR_DRAWS = 400  # draws in the posterior file's `prior` group
@@ -46,6 +47,49 @@ def parameter_names(spec: ModelSpec) -> list[str]:
         f"{p.name}_{k}" for p in spec.parameters if p.level == "athlete" for k in ("loc", "scale")
     ]
     return per + pooled + hyper + (["discrepancy"] if spec.discrepancy is not None else [])
+
+
+def check_table(table: pd.DataFrame, columns, source: str = "features table") -> pd.DataFrame:
+    """``table`` with text athlete ids, or an InputError naming the data row and column.
+
+    Refused, as ``rowbayes analyze`` never writes them: a missing ``athlete_id``, and in the
+    numeric ``columns`` a text cell or an infinite value (an empty cell is a missing value).
+    Athlete ids are compared as text: ``01`` and ``1`` are two athletes.
+    """
+    fix = "fix the cell, or leave it empty for a missing value"
+    if "athlete_id" in table.columns:
+        ids = table["athlete_id"]
+        missing = ids.isna().to_numpy() | (ids.astype(str).str.strip() == "").to_numpy()
+        if missing.any():
+            i = int(np.argmax(missing))
+            raise InputError(
+                f"data row {i + 1}: missing athlete id",
+                path=source,
+                column="athlete_id",
+                fix="give every stroke its athlete",
+            )
+        table = table.assign(athlete_id=ids.astype(str).to_numpy())
+    for col in columns:
+        if col not in table.columns:
+            continue  # cohort_data names the missing columns
+        raw = table[col]
+        num = pd.to_numeric(raw, errors="coerce").to_numpy(float)
+        filled = raw.notna().to_numpy()
+        if not pd.api.types.is_numeric_dtype(raw):
+            blank = raw.astype(str).str.strip().str.lower().isin(("", "nan"))
+            filled &= ~blank.to_numpy()
+        text = filled & np.isnan(num)
+        bad = text | np.isinf(num)
+        if bad.any():
+            i = int(np.argmax(bad))
+            kind = "non-numeric" if text[i] else "non-finite"
+            raise InputError(
+                f"data row {i + 1}: {kind} value {str(raw.iloc[i])[:40]!r}",
+                path=source,
+                column=col,
+                fix=fix,
+            )
+    return table
 
 
 def _dims(spec: ModelSpec) -> dict:
@@ -87,11 +131,24 @@ def fit_table(
     """
     if method not in METHODS:
         raise ValueError(f"method={method!r} must be one of {', '.join(METHODS)}")
+    if holdout_every == 1 or holdout_every < 0:
+        raise InputError(
+            f"holdout_every={holdout_every} would hold out every stroke",
+            column="holdout_every",
+            fix="use 0 (no holdout) or K >= 2 (every K-th stroke held out)",
+        )
+    table = check_table(table, ["stroke_rate_spm", *spec.features], source)
     data = cohort_data(table, spec, source)
     fit_data = data
     held = np.zeros(data.n_strokes, dtype=bool)
     if holdout_every > 0:
         held[holdout_every - 1 :: holdout_every] = True
+        if not held.any():
+            raise InputError(
+                f"holdout_every={holdout_every} holds out no stroke of the {data.n_strokes}",
+                column="holdout_every",
+                fix=f"use a K between 2 and {data.n_strokes}, or 0 for no holdout",
+            )
         fit_data = CohortData(**{**data.__dict__, "mask": data.mask & ~held[:, None]})
     extra = {
         "chains": chains,

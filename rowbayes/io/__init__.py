@@ -7,6 +7,7 @@ or evaluate file content.
 """
 
 from ._dispatch import FORMATS as FORMATS
+from ._dispatch import READER_OPTIONS as READER_OPTIONS
 from ._dispatch import read as read
 from ._dispatch import sniff_format as sniff_format
 from ._fit import read_fit_strokes as read_fit_strokes
@@ -21,6 +22,7 @@ from ._speedcoach import read_speedcoach as read_speedcoach
 
 __all__ = [
     "FORMATS",
+    "READER_OPTIONS",
     "CLEANING_KEYS",
     "IMU_COLUMNS",
     "SPEEDCOACH_COLUMNS",

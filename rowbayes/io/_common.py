@@ -24,6 +24,7 @@ __all__ = [
     "parse_float_cells",
     "snake_case",
     "locate",
+    "brief",
 ]
 
 #: Standard gravity [m/s²] (used to convert g to m/s²).
@@ -108,6 +109,16 @@ def fit_width(row: list[str], width: int, path, line: int, fix: str | None = Non
     raise InputError(
         f"expected {width} fields as in the header, found {len(row)}", path=path, row=line, fix=fix
     )
+
+
+def brief(exc: BaseException, limit: int = 160) -> str:
+    """``"Type: message"`` of a third-party exception for an error line: its first line, and
+    when that is longer than ``limit`` characters, cut after the last whole word with "..."."""
+    text = (str(exc).strip().splitlines() or [""])[0].strip()
+    if len(text) > limit:
+        cut = text[:limit].rsplit(" ", 1)[0].rstrip(" ,;:")
+        text = f"{cut} ..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def locate(lines: Sequence[int] | np.ndarray | None, i: int) -> tuple[int | None, str]:

@@ -13,10 +13,20 @@ from ._imu import Recording, read_imu
 from ._quiske import QuiskeStrokes, read_quiske
 from ._speedcoach import read_speedcoach
 
-__all__ = ["read", "sniff_format", "FORMATS"]
+__all__ = ["read", "sniff_format", "FORMATS", "READER_OPTIONS"]
 
 #: Formats :func:`read` understands (besides ``"auto"``).
 FORMATS = ("imu-csv", "parquet", "quiske", "speedcoach", "fit")
+
+_IMU_OPTIONS = ("columns", "time_unit", "accel_unit", "gyro_unit", "check_units")
+#: Keyword arguments each format's reader takes through :func:`read` (besides the path).
+READER_OPTIONS = {
+    "imu-csv": _IMU_OPTIONS,
+    "parquet": _IMU_OPTIONS,
+    "quiske": ("on_bad_curve",),
+    "speedcoach": (),
+    "fit": (),
+}
 
 # Enough of the file to see a SpeedCoach export's 'Per-Stroke Data:' title (line ~27).
 _SNIFF_BYTES = 64 * 1024
@@ -58,8 +68,9 @@ def read(path: str | Path, format: str = "auto", **kw) -> Recording | QuiskeStro
     format : {"auto", "imu-csv", "parquet", "quiske", "speedcoach", "fit"}
         ``"auto"`` uses :func:`sniff_format`.
     **kw
-        Passed to the reader: :func:`read_imu` (``imu-csv``, ``parquet``),
-        :func:`read_quiske`, :func:`read_speedcoach`, :func:`read_fit_strokes`.
+        Passed to the reader (those in :data:`READER_OPTIONS` for the format):
+        :func:`read_imu` (``imu-csv``, ``parquet``), :func:`read_quiske`,
+        :func:`read_speedcoach`, :func:`read_fit_strokes`.
 
     Returns
     -------
@@ -73,6 +84,14 @@ def read(path: str | Path, format: str = "auto", **kw) -> Recording | QuiskeStro
     """
     if format == "auto":
         format = sniff_format(path)
+    wrong = [k for k in kw if format in READER_OPTIONS and k not in READER_OPTIONS[format]]
+    if wrong:
+        raise InputError(
+            f"option {wrong[0]} does not apply to a {format} file",
+            path=path,
+            column=wrong[0],
+            fix=f"a {format} file takes {', '.join(READER_OPTIONS[format]) or 'no options'}",
+        )
     if format == "imu-csv":
         return read_imu(path, format="csv", **kw)
     if format == "parquet":

@@ -14,7 +14,16 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import InputError
-from ._common import G0, csv_rows, decode_text, fit_width, locate, parse_float_cells, read_bytes
+from ._common import (
+    G0,
+    brief,
+    csv_rows,
+    decode_text,
+    fit_width,
+    locate,
+    parse_float_cells,
+    read_bytes,
+)
 
 __all__ = ["Recording", "read_imu", "IMU_COLUMNS"]
 
@@ -355,7 +364,7 @@ def _resolve(header: list[str], mapping: dict[str, str], path) -> tuple[list[int
             f"missing column(s) {', '.join(map(repr, missing))}; columns found: {found}",
             path=path,
             fix="rename the file's columns to t, ax, ay, az, gx, gy, gz or pass "
-            "columns={'t': '<file name>', ...}",
+            "columns={'t': '<file name>', ...} (CLI: --columns t=<file name>,...)",
         )
     ignored = [h for i, h in enumerate(stripped) if i not in idx]
     return idx, ignored
@@ -576,7 +585,7 @@ def _read_parquet(raw: bytes, path, mapping):
         schema = pf.schema_arrow
     except Exception as exc:  # pyarrow raises many types on garbage; all mean "not Parquet"
         raise InputError(
-            f"not a readable Parquet file ({type(exc).__name__}: {str(exc)[:80]})",
+            f"not a readable Parquet file ({brief(exc)})",
             path=path,
             fix="pass a Parquet file written by pyarrow/pandas, or a CSV file",
         ) from None
@@ -586,7 +595,7 @@ def _read_parquet(raw: bytes, path, mapping):
         table = pf.read(columns=names)
     except Exception as exc:  # corrupt pages or unsupported encodings, again third-party
         raise InputError(
-            f"cannot read Parquet data ({type(exc).__name__}: {str(exc)[:80]})", path=path
+            f"cannot read Parquet data ({brief(exc)})", path=path
         ) from None
     if table.num_rows == 0:
         raise InputError("no data rows", path=path, fix="pass a file with data")
@@ -655,7 +664,10 @@ def _rate_problem(dt_med: float, time_unit: str | None, min_rate: float) -> str 
         for alt, scale in _TIME_SCALE.items():
             fs_alt = fs * _TIME_SCALE[time_unit] / scale
             if alt != time_unit and max(min_rate, 20.0) <= fs_alt <= 2000.0:
-                hint = f"; the time column looks like {alt}: pass time_unit={alt!r}"
+                hint = (
+                    f"; the time column looks like {alt}: pass time_unit={alt!r} "
+                    f"(CLI: --time-unit {alt})"
+                )
                 break
     raw_step = dt_med / (_TIME_SCALE[time_unit] if time_unit else 1.0)
     unit = time_unit or "s"
@@ -697,7 +709,7 @@ def _clean(
             path=path,
             lines=lines,
             i=i,
-            fix="check time_unit ('s', 'ms', 'us' or 'ns')",
+            fix="check time_unit ('s', 'ms', 'us' or 'ns'; CLI: --time-unit)",
         )
     fix_time = "the reader does not sort: sort the file by time, or split concatenated files"
     # 1. time must never go backwards: a shuffled or concatenated file is not ours to repair.
@@ -848,6 +860,16 @@ def _norm_quantiles(v: np.ndarray, qs) -> list[float]:
     return out
 
 
+# A hull's angular rate (pitch, roll and yaw together) stays well under 1 rad/s RMS over a
+# session; the same motion logged in deg/s reads 57x larger.
+_MAX_HULL_RATE_RMS = 1.0  # [rad/s]
+
+
+def _rate_rms(gyro: np.ndarray) -> float:
+    """RMS of |ω| over the samples of a (3, n) angular-rate array [rad/s]."""
+    return float(np.sqrt(_norm2_rows(gyro).mean()))
+
+
 def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
     """InputError if the magnitudes contradict the declared units (see :func:`read_imu`).
 
@@ -855,7 +877,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
     """
     # Median, not mean: a few spikes (oar clunks, knocks) must not decide the unit.
     (a,) = _norm_quantiles(acc, [0.5])
-    skip = "pass check_units=False to skip this check"
+    skip = "pass check_units=False (CLI: --no-unit-check) to skip this check"
     if not (G0 / 2.5 <= a <= 2.5 * G0):
         if accel_unit == "m/s2" and 1 / 2.5 <= a <= 2.5:
             raise InputError(
@@ -863,7 +885,8 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
                 "columns look like g (or gravity was removed)",
                 path=path,
                 column="ax, ay, az",
-                fix="pass accel_unit='g' (this reader needs raw accelerations with gravity)",
+                fix="pass accel_unit='g' (CLI: --accel-unit g; this reader needs raw accelerations "
+                "with gravity)",
             )
         if accel_unit == "g" and G0 / 2.5 <= a / G0 <= 2.5 * G0:
             raise InputError(
@@ -871,7 +894,7 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
                 "accelerometer columns look like m/s² already",
                 path=path,
                 column="ax, ay, az",
-                fix="pass accel_unit='m/s2'",
+                fix="pass accel_unit='m/s2' (CLI: --accel-unit m/s2)",
             )
         raise InputError(
             f"median |a| is {a:.3g} m/s², far from gravity (9.81 m/s²): this reader needs raw "
@@ -881,15 +904,17 @@ def _check_units(acc, gyro, *, path, accel_unit, gyro_unit):
             fix=f"check accel_unit, or {skip}",
         )
     w_med, w_99 = _norm_quantiles(gyro, [0.5, 0.99])
+    w_rms = _rate_rms(gyro)
     # No boat turns at 20 rad/s (1150 deg/s); 70 rad/s is beyond any gyro's range in rad/s.
-    if w_med > 20.0 or w_99 > 70.0:
+    if w_med > 20.0 or w_99 > 70.0 or w_rms > _MAX_HULL_RATE_RMS:
         if gyro_unit == "rad/s":
-            fix = "pass gyro_unit='deg/s'"
+            fix = "pass gyro_unit='deg/s' (CLI: --gyro-unit deg/s)"
         else:
             fix = f"check the gyro unit, or {skip}"
         raise InputError(
             f"angular rates are implausible in {gyro_unit} (median |ω| {w_med:.3g} rad/s, "
-            f"99th percentile {w_99:.3g} rad/s): they look like deg/s",
+            f"99th percentile {w_99:.3g} rad/s, RMS {w_rms:.3g} rad/s where a hull stays "
+            f"under {_MAX_HULL_RATE_RMS:g}): they look like deg/s",
             path=path,
             column="gx, gy, gz",
             fix=fix,

@@ -321,8 +321,8 @@ def read_quiske(path: str | Path, *, on_bad_curve: str = "raise") -> QuiskeStrok
                         path=path_s,
                         row=lines[i],
                         column=header[col[h]].strip(),
-                        fix="re-export the session, or pass on_bad_curve='nan' to keep the "
-                        "stroke with this curve set to NaN",
+                        fix="re-export the session, or pass on_bad_curve='nan' (CLI: "
+                        "--on-bad-curve nan) to keep the stroke with this curve set to NaN",
                     ) from None
                 cleaning["bad_curves_set_nan"] += 1
                 continue
