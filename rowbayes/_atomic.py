@@ -43,7 +43,7 @@ def check_writable(
             raise InputError(
                 f"unknown output format '{path.suffix}'",
                 path=path,
-                fix=f"use a file name ending in {', '.join(suffixes)}",
+                fix=f"use a {' or '.join(suffixes)} file name",
             )
     if os.path.lexists(path):
         try:

@@ -276,7 +276,7 @@ def _cmd_demo(args) -> int:
     write_table(summary, out / "steady_state_summary.csv", force=True)
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     p = preset("seed")
-    session = 60.0 if args.demo_draws >= 100 else 12.0  # a short one for the quick test
+    session = 12.0 if args.quick else 60.0
     imu = corrupt_imu(
         jax.random.key(7), synthetic_imu(simulate(p, session, 0.01), p), SEED_MOCK_REAL
     )
@@ -304,7 +304,7 @@ def _cmd_demo(args) -> int:
         "gps_speed",
     ]
     print(table.groupby("session_id")[cols].median().to_string(float_format=lambda x: f"{x:.4g}"))
-    _demo_fit(out, args.demo_draws)
+    _demo_fit(out, draws=25 if args.quick else 500)
     return 0
 
 
@@ -779,10 +779,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     d.add_argument("--out", default="demo_out", help="output folder")
     d.add_argument("--force", action="store_true", help="overwrite an existing demo output")
-    # NUTS draws (and warmup) of the demo fit; a small value makes the tests' demo quick
-    d.add_argument(
-        "--demo-draws", type=_int_at_least(10), default=500, help=argparse.SUPPRESS
-    )
+    # the same steps and files with tiny settings (a short session, a short fit): for tests
+    d.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
     d.set_defaults(func=_cmd_demo)
     return ap
 

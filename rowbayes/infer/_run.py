@@ -76,8 +76,8 @@ def check_table(table: pd.DataFrame, columns, source: str = "features table") ->
         num = pd.to_numeric(raw, errors="coerce").to_numpy(float)
         filled = raw.notna().to_numpy()
         if not pd.api.types.is_numeric_dtype(raw):
-            blank = raw.astype(str).str.strip().str.lower().isin(("", "nan"))
-            filled &= ~blank.to_numpy()
+            blank = raw.astype(str).str.strip().str.lower().isin(("", "nan")).to_numpy()
+            filled = filled & ~blank
         text = filled & np.isnan(num)
         bad = text | np.isinf(num)
         if bad.any():
