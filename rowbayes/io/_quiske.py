@@ -373,8 +373,8 @@ def _curves(table: _Table, dialect: str, spm: np.ndarray, on_bad_curve: str, cle
                         path=table.path,
                         row=int(table.lines[i]),
                         column=table.name(h),
-                        fix="re-export the session, or pass on_bad_curve='nan' to keep the "
-                        "stroke with this curve set to NaN",
+                        fix="re-export the session, or pass on_bad_curve='nan' (CLI: "
+                        "--on-bad-curve nan) to keep the stroke with this curve set to NaN",
                     ) from None
                 cleaning["bad_curves_set_nan"] += 1
                 continue
