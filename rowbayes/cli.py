@@ -345,7 +345,7 @@ def _cmd_fit(args) -> int:
     fit = fit_table(
         table,
         spec,
-        method=args.method,
+        method=args.method.replace("-", "_"),
         chains=args.chains,
         draws=args.draws,
         warmup=args.warmup,
@@ -495,7 +495,7 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("inputs", nargs="+", metavar="INPUT")
     fp.add_argument("--model", required=True, help="model config, e.g. models/seed_hull_imu.toml")
     fp.add_argument("--out", required=True, help="output posterior .nc")
-    fp.add_argument("--method", choices=("nuts", "svi", "map"), default="nuts")
+    fp.add_argument("--method", choices=("nuts", "svi", "least-squares"), default="nuts")
     fp.add_argument("--chains", type=_int_at_least(1), default=4)
     fp.add_argument("--draws", type=_int_at_least(1), default=1000)
     fp.add_argument("--warmup", type=_int_at_least(0), default=1000)

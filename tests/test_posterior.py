@@ -2,7 +2,8 @@
 
 Two fits, each a few seconds (compilation dominates): a well-behaved non-centred hierarchy of
 5 athletes x 10 strokes x 2 features, and a deliberately broken centred funnel (20 warmup steps)
-whose gate must fail. Seeds are fixed, so both are deterministic.
+whose gate must fail. Their draws and sampler statistics become posterior trees the way
+``fit_table`` builds them (``to_datatree_from_samples``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import json
 import os
 from pathlib import Path
 
+import arviz as az
 import jax
 import numpy as np
 import numpyro
@@ -30,11 +32,11 @@ from rowbayes.infer._diagnostics import (
     record_gate,
     summary_table,
 )
+from rowbayes.infer._fit import tree_stats
 from rowbayes.infer._posterior import (
     load_datatree,
     read_config,
     save_datatree,
-    to_datatree,
     to_datatree_from_samples,
 )
 
@@ -85,6 +87,26 @@ def funnel_model(ath, y):
 EXTRA = ("num_steps", "energy", "diverging")
 
 
+def _tree(mcmc, model_args, **kwargs):
+    """The posterior tree of a NumPyro run, built as ``fit_table`` builds one from its draws
+    and sampler statistics (tree depth counted by ``tree_stats``, NumPyro's default depth 10)."""
+    extra = mcmc.get_extra_fields(group_by_chain=True)
+    stats = {
+        "diverging": np.asarray(extra["diverging"]),
+        "energy": np.asarray(extra["energy"]),
+        **tree_stats(np.asarray(extra["num_steps"]), max_depth=10),
+    }
+    samples = mcmc.get_samples(group_by_chain=True)
+    return to_datatree_from_samples(
+        {k: np.asarray(v) for k, v in samples.items()},
+        method="nuts",
+        sample_stats=stats,
+        model=mcmc.sampler.model,
+        model_args=model_args,
+        **kwargs,
+    )
+
+
 @pytest.fixture(scope="module")
 def good_fit():
     ath, y, mask = _cohort()
@@ -107,8 +129,9 @@ def good_dt(good_fit):
         jax.random.PRNGKey(1), ath, None, mask
     )["obs"]
     ppc = np.asarray(ppc).reshape(2, 1000, N_STROKE, N_FEAT)
-    return to_datatree(
+    return _tree(
         mcmc,
+        (ath, np.where(mask, y, 0.0), mask),
         athlete_ids=IDS,
         feature_names=FEATURES,
         obs=y,
@@ -118,7 +141,7 @@ def good_dt(good_fit):
         config=CONFIG,
         model_name="toy-hierarchy",
         dims={"alpha": ["athlete"], "beta": ["feature"]},
-        extra_attrs={"seed": 0, "sensor": "speedcoach", "fast": True},
+        extra_attrs={"num_warmup": 500, "seed": 0, "sensor": "speedcoach", "fast": True},
     )
 
 
@@ -136,8 +159,9 @@ def broken_dt():
         progress_bar=False,
     )
     mcmc.run(jax.random.PRNGKey(0), ath, y, extra_fields=EXTRA)
-    return to_datatree(
+    return _tree(
         mcmc,
+        (ath, y),
         athlete_ids=IDS,
         feature_names=["boat_speed"],
         obs=y,
@@ -220,7 +244,7 @@ def test_round_trip_netcdf(good_dt, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["posterior.nc"]
 
 
-def test_from_samples_svi_and_map(good_fit, tmp_path):
+def test_from_samples_svi_and_least_squares(good_fit, tmp_path):
     mcmc, ath, y, mask = good_fit
     flat = {k: np.asarray(v) for k, v in mcmc.get_samples().items()}
     svi = {k: v[None] for k, v in flat.items()}  # [1, 2000, ...] like draws from a guide
@@ -256,9 +280,9 @@ def test_from_samples_svi_and_map(good_fit, tmp_path):
     xr.testing.assert_identical(back["posterior"].to_dataset(), dt["posterior"].to_dataset())
 
     point = {k: v[:1][None] for k, v in flat.items()}  # [1, 1, ...]
-    dt_map = to_datatree_from_samples(
+    dt_ls = to_datatree_from_samples(
         point,
-        method="map",
+        method="least_squares",
         athlete_ids=IDS,
         feature_names=FEATURES,
         obs=y,
@@ -267,39 +291,9 @@ def test_from_samples_svi_and_map(good_fit, tmp_path):
         model_name="toy-hierarchy",
         dims={"alpha": ["athlete"]},
     )
-    assert dt_map.attrs["method"] == "map"
-    assert set(dt_map.children) == {"posterior", "observed_data"}
-    assert not check_convergence(dt_map).checked
-
-
-def test_from_samples_nuts_matches_mcmc_path(good_fit, good_dt):
-    """Draws and sample stats taken out of the MCMC object give the same tree and gate."""
-    mcmc, ath, y, mask = good_fit
-    extra = mcmc.get_extra_fields(group_by_chain=True)
-    ll = good_dt["log_likelihood"]["obs"].values
-    dt = to_datatree_from_samples(
-        {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()},
-        method="nuts",
-        sample_stats={
-            "diverging": np.asarray(extra["diverging"]),
-            "energy": np.asarray(extra["energy"]),
-            "n_steps": np.asarray(extra["num_steps"]),
-        },
-        log_likelihood=ll,
-        athlete_ids=IDS,
-        feature_names=FEATURES,
-        obs=y,
-        obs_mask=mask,
-        stroke_athlete=ath,
-        model_name="toy-hierarchy",
-        dims={"alpha": ["athlete"], "alpha_z": ["athlete"], "thrust_scale": ["athlete"]},
-    )
-    for name in ("alpha", "alpha_loc", "thrust_scale"):
-        xr.testing.assert_equal(dt["posterior"][name], good_dt["posterior"][name])
-    np.testing.assert_array_equal(dt["log_likelihood"]["obs"].values, ll)
-    a, b = check_convergence(dt), check_convergence(good_dt)
-    assert a.passed and a.n_divergent == b.n_divergent == 0
-    assert a.bfmi == pytest.approx(b.bfmi) and a.max_rhat == pytest.approx(b.max_rhat)
+    assert dt_ls.attrs["method"] == "least_squares"
+    assert set(dt_ls.children) == {"posterior", "observed_data"}
+    assert not check_convergence(dt_ls).checked
 
 
 def test_attrs_are_netcdf_safe_and_inputs_checked(tmp_path):
@@ -308,7 +302,7 @@ def test_attrs_are_netcdf_safe_and_inputs_checked(tmp_path):
     common = dict(athlete_ids=["x", "y"], feature_names=["f"], obs=[[1.0], [2.0], [np.nan]])
     dt = to_datatree_from_samples(
         samples,
-        method="map",
+        method="least_squares",
         stroke_athlete=ath,
         model_name="m",
         dims={"alpha": ["athlete"]},
@@ -464,10 +458,11 @@ def test_shared_diagnostics_give_the_same_gate_and_summary(good_dt, broken_dt):
 
 
 def test_summary_table(good_dt):
+    given_prior_sd = {"thrust_scale": THRUST_PRIOR_SD, "alpha": 1.6, "alpha_loc": 1.0}
     table = summary_table(
         good_dt,
         ["alpha", "alpha_loc", "thrust_scale", "beta"],
-        prior_sd={"thrust_scale": THRUST_PRIOR_SD, "alpha": 1.6, "alpha_loc": 1.0},
+        prior_sd=given_prior_sd,
     )
     assert list(table.columns) == [
         "parameter",
@@ -504,14 +499,21 @@ def test_summary_table(good_dt):
         assert row.q05 < median < row.q95
         np.testing.assert_allclose(row.mean, float(da.mean()))
         np.testing.assert_allclose(row.q05, float(da.quantile(0.05)))
+        # shrinkage: the sample sd of the element's draws over the prior sd it was given
+        ref = float(np.std(da.values, ddof=1)) / given_prior_sd.get(row.parameter, np.nan)
+        assert row.shrinkage == pytest.approx(ref, rel=1e-9, nan_ok=True)
 
     thrust = table[table.parameter == "thrust_scale"]
     assert thrust.prior_dominated.all()  # not in the likelihood: posterior sd = prior sd
-    np.testing.assert_allclose(thrust.shrinkage, 1.0, atol=0.1)
+    for row in thrust.itertuples():
+        # a sample sd's relative standard error is 1/sqrt(2 n) for Gaussian draws, n the ESS
+        # of the squared deviations: 4 standard errors
+        x = post["thrust_scale"].sel(athlete=row.athlete).values
+        n = float(az.ess((x - x.mean()) ** 2))
+        assert abs(row.shrinkage - 1.0) < 4 / np.sqrt(2 * n), (row.athlete, row.shrinkage, n)
     assert not table[table.parameter.isin(["alpha", "alpha_loc"])].prior_dominated.any()
     beta = table[table.parameter == "beta"]
     assert beta.prior_sd.isna().all() and not beta.prior_dominated.any()
-    np.testing.assert_allclose(table.shrinkage, table.sd / table.prior_sd)
 
 
 def test_population_dominated_athletes_are_flagged():

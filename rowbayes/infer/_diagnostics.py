@@ -86,12 +86,13 @@ class GateReport:
 
     Attributes
     ----------
-    passed : True when no check failed (always True, with ``checked`` False, for SVI / MAP).
+    passed : True when no check failed (always True, with ``checked`` False, for SVI and
+        least squares).
     problems : one line per failed check, naming the offending element.
     advice : what to try, one line each (empty when passed).
     notes : remarks that do not fail the gate (e.g. transitions at the maximum tree depth).
     checked : False when the posterior is not from MCMC (convergence checks do not apply).
-    method : the ``method`` root attribute of the tree (nuts / svi / map).
+    method : the ``method`` root attribute of the tree (nuts / svi / least_squares).
     elements : per-element R-hat and ESS of every checked variable element.
     bfmi : per-chain BFMI (empty when energy was not recorded).
     """
@@ -157,19 +158,20 @@ def check_convergence(
     bfmi_min : smallest acceptable Bayesian fraction of missing information, per chain.
     diagnostics : :func:`convergence_diagnostics` of these variables, when already computed.
 
-    For posteriors that are not from MCMC (root attr ``method`` svi / map) the checks do not
-    apply: the report has ``checked=False``, ``passed=True`` and a note saying so.
+    For posteriors that are not from MCMC (root attr ``method`` svi or least_squares) the
+    checks do not apply: the report has ``checked=False``, ``passed=True`` and a note saying so.
     """
-    import arviz_stats
-
     post = _posterior(dt)
     names = _var_names(post, var_names)
     method = str(dt.attrs.get("method", "nuts" if "sample_stats" in dt.children else "unknown"))
-    thresholds = {"rhat_max": float(rhat_max), "ess_min": float(ess_min)}
-    thresholds["bfmi_min"] = float(bfmi_min)
-    num_chains = int(post.sizes.get("chain", 1))
-    num_draws = int(post.sizes.get("draw", 1))
-    common = {"method": method, "num_chains": num_chains, "num_draws": num_draws, **thresholds}
+    common = {
+        "method": method,
+        "num_chains": int(post.sizes.get("chain", 1)),
+        "num_draws": int(post.sizes.get("draw", 1)),
+        "rhat_max": float(rhat_max),
+        "ess_min": float(ess_min),
+        "bfmi_min": float(bfmi_min),
+    }
     if method not in MCMC_METHODS and method != "unknown":
         note = (
             f"{method} posterior: an approximation, not MCMC draws - R-hat, ESS, divergence and "
@@ -177,44 +179,85 @@ def check_convergence(
         )
         return GateReport(True, [], [], [note], checked=False, **common)
 
+    stats = dt["sample_stats"].to_dataset() if "sample_stats" in dt.children else xr.Dataset()
+    n_total = common["num_chains"] * common["num_draws"]
+    diag = convergence_diagnostics(dt, names) if diagnostics is None else diagnostics
+    n_div, divergences = _check_divergences(stats, n_total)
+    bfmi_values, energy = _check_bfmi(dt, stats, bfmi_min)
+    elements, per_element = _check_elements(post, names, diag, rhat_max, ess_min)
+    n_tree, notes = _note_tree_depth(stats, n_total)
+
     problems: list[str] = []
     advice: list[str] = []
-    notes: list[str] = []
+    for finding in (divergences, energy, per_element):
+        problems.extend(finding.problems)
+        for key in finding.advice:
+            _add(advice, ADVICE[key])
+    return GateReport(
+        passed=not problems,
+        problems=problems,
+        advice=advice,
+        notes=notes,
+        checked=True,
+        n_divergent=n_div,
+        n_max_treedepth=n_tree,
+        bfmi=bfmi_values,
+        max_rhat=_nan_max(e.rhat for e in elements),
+        min_ess_bulk=_nan_min(e.ess_bulk for e in elements),
+        min_ess_tail=_nan_min(e.ess_tail for e in elements),
+        elements=tuple(elements),
+        **common,
+    )
+
+
+@dataclass(frozen=True)
+class _Findings:
+    """Failed checks of one stage of the gate: problem lines and the ADVICE keys they call."""
+
+    problems: list[str] = field(default_factory=list)
+    advice: list[str] = field(default_factory=list)
+
+
+def _check_divergences(stats: xr.Dataset, n_total: int) -> tuple[int, _Findings]:
+    """Divergent transitions counted from ``sample_stats["diverging"]``; any fails the gate."""
+    if "diverging" not in stats:
+        return 0, _Findings(
+            ["sample_stats has no 'diverging': divergences were not checked"], ["stats"]
+        )
+    n_div = int(stats["diverging"].astype(bool).sum())
+    if not n_div:
+        return 0, _Findings()
+    word = "transition" if n_div == 1 else "transitions"
+    pct = 100.0 * n_div / max(n_total, 1)
+    line = f"{n_div} divergent {word} ({pct:.1f}% of {n_total} draws)"
+    return n_div, _Findings([line], ["divergent", "noncentred", "priors"])
+
+
+def _check_bfmi(dt: xr.DataTree, stats: xr.Dataset, bfmi_min: float):
+    """Per-chain BFMI from ``sample_stats["energy"]``; a chain below ``bfmi_min`` fails."""
+    import arviz_stats
+
+    if "energy" not in stats:
+        return (), _Findings(["sample_stats has no 'energy': BFMI was not checked"], ["stats"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bf = arviz_stats.bfmi(dt)["energy"]
+    bf = bf.to_dataset()["energy"] if isinstance(bf, xr.DataTree) else bf
+    chains = bf["chain"].values if "chain" in bf.coords else range(bf.size)
+    values = tuple(float(v) for v in np.atleast_1d(bf.values))
+    low = [f"BFMI {v:.2f} < {bfmi_min:g} in chain {c}" for c, v in zip(chains, values, strict=True)]
+    low = [line for line, v in zip(low, values, strict=True) if not v >= bfmi_min]
+    return values, _Findings(low, ["bfmi", "noncentred", "priors"] if low else [])
+
+
+def _check_elements(post, names, diag, rhat_max, ess_min):
+    """R-hat and bulk / tail ESS of every element that varies; non-finite draws fail too.
+    Failures are listed worst first, at most ``MAX_LISTED`` per (check, variable)."""
     elements: list[ElementDiagnostic] = []
     bad: dict[tuple[str, str], list[tuple[float, str]]] = {}
 
-    stats = dt["sample_stats"].to_dataset() if "sample_stats" in dt.children else xr.Dataset()
-    n_total = num_chains * num_draws
-    n_div = 0
-    if "diverging" in stats:
-        n_div = int(stats["diverging"].astype(bool).sum())
-        if n_div:
-            word = "transition" if n_div == 1 else "transitions"
-            pct = 100.0 * n_div / max(n_total, 1)
-            problems.append(f"{n_div} divergent {word} ({pct:.1f}% of {n_total} draws)")
-            for key in ("divergent", "noncentred", "priors"):
-                _add(advice, ADVICE[key])
-    else:
-        problems.append("sample_stats has no 'diverging': divergences were not checked")
-        _add(advice, ADVICE["stats"])
+    def flag(check, name, badness, line):
+        bad.setdefault((check, name), []).append((badness, line))
 
-    bfmi_values: tuple[float, ...] = ()
-    if "energy" in stats:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bf = arviz_stats.bfmi(dt)["energy"]
-        bf = bf.to_dataset()["energy"] if isinstance(bf, xr.DataTree) else bf
-        chains = bf["chain"].values if "chain" in bf.coords else range(bf.size)
-        bfmi_values = tuple(float(v) for v in np.atleast_1d(bf.values))
-        for c, v in zip(chains, bfmi_values, strict=True):
-            if not v >= bfmi_min:
-                problems.append(f"BFMI {v:.2f} < {bfmi_min:g} in chain {c}")
-                for key in ("bfmi", "noncentred", "priors"):
-                    _add(advice, ADVICE[key])
-    else:
-        problems.append("sample_stats has no 'energy': BFMI was not checked")
-        _add(advice, ADVICE["stats"])
-
-    diag = convergence_diagnostics(dt, names) if diagnostics is None else diagnostics
     for name in names:
         da = post[name]
         values = da.transpose(*SAMPLE_DIMS, ...).values
@@ -228,61 +271,44 @@ def check_convergence(
         for idx, label in _elements(da):
             r, b, t = float(rh[idx]), float(eb[idx]), float(et[idx])
             if not finite[idx]:
-                bad.setdefault(("nonfinite", name), []).append(
-                    (math.inf, f"{label}: non-finite draws")
-                )
+                flag("nonfinite", name, math.inf, f"{label}: non-finite draws")
                 continue
             if constant[idx]:
                 continue
             elements.append(ElementDiagnostic(name, label, r, b, t))
             if not r <= rhat_max:  # NaN fails too
-                bad.setdefault(("rhat", name), []).append(
-                    (_nan_high(r), f"{label}: R-hat {r:.3f} > {rhat_max:g}")
-                )
+                flag("rhat", name, _nan_high(r), f"{label}: R-hat {r:.3f} > {rhat_max:g}")
             if not b >= ess_min:
-                bad.setdefault(("ess_bulk", name), []).append(
-                    (-_nan_low(b), f"{label}: bulk ESS {b:.0f} < {ess_min:g}")
-                )
+                flag("ess_bulk", name, -_nan_low(b), f"{label}: bulk ESS {b:.0f} < {ess_min:g}")
             if not t >= ess_min:
-                bad.setdefault(("ess_tail", name), []).append(
-                    (-_nan_low(t), f"{label}: tail ESS {t:.0f} < {ess_min:g}")
-                )
+                flag("ess_tail", name, -_nan_low(t), f"{label}: tail ESS {t:.0f} < {ess_min:g}")
+
+    findings = _Findings()
     kinds = ("nonfinite", "rhat", "ess_bulk", "ess_tail")
     for key in sorted(bad, key=lambda k: (kinds.index(k[0]), names.index(k[1]))):
         items = sorted(bad[key], key=lambda it: it[0], reverse=True)
-        problems.extend(line for _, line in items[:MAX_LISTED])
+        findings.problems.extend(line for _, line in items[:MAX_LISTED])
         if len(items) > MAX_LISTED:
             check = key[0].replace("_", " ")
-            problems.append(
+            findings.problems.append(
                 f"... and {len(items) - MAX_LISTED} more elements of {key[1]} ({check})"
             )
-        _add(advice, ADVICE["ess" if key[0].startswith("ess") else key[0]])
+        findings.advice.append("ess" if key[0].startswith("ess") else key[0])
+    return elements, findings
 
-    n_tree = 0
-    if "reached_max_tree_depth" in stats:
-        n_tree = int(stats["reached_max_tree_depth"].astype(bool).sum())
-        if n_tree:
-            notes.append(
-                f"{n_tree} of {n_total} transitions stopped at the maximum tree depth "
-                "(efficiency, not validity: raise max_tree_depth or reparameterise)"
-            )
 
-    rhats = [e.rhat for e in elements]
-    return GateReport(
-        passed=not problems,
-        problems=problems,
-        advice=advice,
-        notes=notes,
-        checked=True,
-        n_divergent=n_div,
-        n_max_treedepth=n_tree,
-        bfmi=bfmi_values,
-        max_rhat=_nan_max(rhats),
-        min_ess_bulk=_nan_min(e.ess_bulk for e in elements),
-        min_ess_tail=_nan_min(e.ess_tail for e in elements),
-        elements=tuple(elements),
-        **common,
+def _note_tree_depth(stats: xr.Dataset, n_total: int) -> tuple[int, list[str]]:
+    """Transitions that stopped at the maximum tree depth: a note, not a failure."""
+    if "reached_max_tree_depth" not in stats:
+        return 0, []
+    n_tree = int(stats["reached_max_tree_depth"].astype(bool).sum())
+    if not n_tree:
+        return 0, []
+    note = (
+        f"{n_tree} of {n_total} transitions stopped at the maximum tree depth "
+        "(efficiency, not validity: raise max_tree_depth or reparameterise)"
     )
+    return n_tree, [note]
 
 
 def convergence_diagnostics(dt: xr.DataTree, var_names: Sequence[str] | None = None) -> xr.Dataset:
@@ -367,72 +393,72 @@ def summary_table(
         raise ValueError(f"prob must be in (0, 1), got {prob}")
     post = _posterior(dt)
     names = _var_names(post, var_names)
-    lo_name, hi_name = _quantile_names(prob)
     prior = dt["prior"].to_dataset() if "prior" in dt.children else None
     prior_sd = dict(prior_sd or {})
     population_sd = dict(population_sd or {})
     if diagnostics is None:
         diagnostics = convergence_diagnostics(dt, names)
     with np.errstate(divide="ignore", invalid="ignore"):
-        moments = arviz_stats.summary(post[names], kind="stats", fmt="xarray", round_to="none")
-        eti = arviz_stats.eti(post[names], prob=prob)
-    summ = xr.concat([moments, diagnostics[names]], dim="summary")
+        stats = arviz_stats.summary(
+            post[names], kind="stats", ci_prob=prob, ci_kind="eti", fmt="xarray", round_to="none"
+        )
+    lo_name, hi_name = _quantile_names(prob)
+    # ArviZ names the interval's bounds e.g. eti90_lb / eti90_ub; the table, q05 / q95
+    keys = [str(k) for k in stats["summary"].values]
+    keys = [lo_name if k.endswith("_lb") else hi_name if k.endswith("_ub") else k for k in keys]
+    stats = stats.assign_coords(summary=keys)
+    summ = xr.concat([stats, diagnostics[names]], dim="summary")
 
-    rows = []
+    frames = []
     for name in names:
-        da = post[name]
-        other = [d for d in da.dims if d not in SAMPLE_DIMS]
-        template = da.isel(chain=0, draw=0, drop=True)
+        template = post[name].isel(chain=0, draw=0, drop=True)
         if name in prior_sd:
             psd = xr.full_like(template, float(prior_sd[name]), dtype=float)
         elif prior is not None and name in prior:
             psd = prior[name].std(dim=[d for d in SAMPLE_DIMS if d in prior[name].dims])
         else:
             psd = xr.full_like(template, math.nan, dtype=float)
-
-        def values(x: xr.DataArray, other=other, template=template) -> np.ndarray:
-            return np.asarray(x.broadcast_like(template).transpose(*other).values, dtype=float)
-
-        stat = {k: values(summ[name].sel(summary=k, drop=True)) for k in _SUMMARY_KEYS}
-        lower = values(eti[name].sel(ci_bound="lower", drop=True))
-        upper = values(eti[name].sel(ci_bound="upper", drop=True))
-        p_sd = values(psd)
-        labels = [
-            [str(v) for v in da[d].values] if d in da.coords else [str(i) for i in range(n)]
-            for d, n in ((d, da.sizes[d]) for d in other)
-        ]
-        for idx in np.ndindex(*template.shape):
-            sd = float(stat["sd"][idx])
-            prior_s = float(p_sd[idx])
-            shrink = sd / prior_s if prior_s > 0 else math.nan
-            pop_s = float(population_sd.get(name, math.nan)) if "athlete" in other else math.nan
-            pooled = sd / pop_s if pop_s > 0 else math.nan
-            labs = [labels[k][i] for k, i in enumerate(idx)]
-            rows.append(
-                {
-                    "parameter": name,
-                    "athlete": labs[other.index("athlete")] if "athlete" in other else "",
-                    "element": ", ".join(
-                        lab for d, lab in zip(other, labs, strict=True) if d != "athlete"
-                    ),
-                    "mean": float(stat["mean"][idx]),
-                    "sd": sd,
-                    lo_name: float(lower[idx]),
-                    hi_name: float(upper[idx]),
-                    "rhat": float(stat["r_hat"][idx]),
-                    "ess_bulk": float(stat["ess_bulk"][idx]),
-                    "ess_tail": float(stat["ess_tail"][idx]),
-                    "prior_sd": prior_s,
-                    "shrinkage": shrink,
-                    "prior_dominated": bool(shrink > 0.9),
-                    "population_sd": pop_s,
-                    "population_dominated": bool(pooled > 0.9),
-                }
-            )
+        frame = _element_frame(summ[name], template)
+        frame.insert(0, "parameter", name)
+        frame["prior_sd"] = psd.broadcast_like(template).transpose(*template.dims).values.ravel()
+        frame["population_sd"] = (
+            float(population_sd.get(name, math.nan)) if "athlete" in template.dims else math.nan
+        )
+        frames.append(frame)
+    table = pd.concat(frames, ignore_index=True).rename(columns={"r_hat": "rhat"})
+    with np.errstate(divide="ignore", invalid="ignore"):
+        table["shrinkage"] = (table.sd / table.prior_sd).where(table.prior_sd > 0)
+        pooled = (table.sd / table.population_sd).where(table.population_sd > 0)
+    table["prior_dominated"] = table.shrinkage > 0.9  # NaN compares False
+    table["population_dominated"] = pooled > 0.9
     columns = ["parameter", "athlete", "element", "mean", "sd", lo_name, hi_name, "rhat"]
     columns += ["ess_bulk", "ess_tail", "prior_sd", "shrinkage", "prior_dominated"]
     columns += ["population_sd", "population_dominated"]
-    return pd.DataFrame(rows, columns=columns)
+    return table[columns]
+
+
+def _element_frame(summary: xr.DataArray, template: xr.DataArray) -> pd.DataFrame:
+    """One row per element of a variable (its non-sample dims in order, C order), with the
+    ``summary`` entries as float columns and the ``athlete`` / ``element`` labels."""
+    dims = list(template.dims)
+    values = summary.broadcast_like(template).transpose("summary", *dims).values
+    frame = pd.DataFrame(
+        values.reshape(values.shape[0], -1).T.astype(float),
+        columns=[str(k) for k in summary["summary"].values],
+    )
+    labels = [
+        [str(v) for v in template[d].values] if d in template.coords else list(map(str, range(n)))
+        for d, n in template.sizes.items()
+    ]
+    index = pd.MultiIndex.from_product(labels, names=dims) if dims else pd.RangeIndex(1)
+    frame["athlete"] = list(index.get_level_values("athlete")) if "athlete" in dims else ""
+    rest = [d for d in dims if d != "athlete"]
+    frame["element"] = (
+        [", ".join(t) for t in zip(*(index.get_level_values(d) for d in rest), strict=True)]
+        if rest
+        else ""
+    )
+    return frame
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,7 +27,8 @@ class FitResult:
 
     ``samples``: name -> array [chain, draw, ...]; ``sample_stats``: name -> [chain, draw]
     (NUTS only); ``posterior_predictive`` [chain, draw, stroke, feature]; ``log_likelihood``
-    [chain, draw, stroke, feature] (NaN where the cell is masked); ``method``: nuts/svi/map.
+    [chain, draw, stroke, feature] (NaN where the cell is masked); ``method``: nuts, svi or
+    least_squares.
     """
 
     samples: dict

@@ -1,11 +1,12 @@
 """NUTS chains with a warmup that pools what all chains have seen.
 
-The transitions are NumPyro's (its functional ``hmc(potential_fn, algo="NUTS")`` kernel, with
-NumPyro's own adaptation switched off); the warmup that tunes them is written here:
+The transitions are BlackJAX's NUTS kernel (``blackjax.nuts.build_kernel``: multinomial,
+iterative, with the step size and inverse mass passed per call), and the step size follows
+BlackJAX's dual averaging; the one part written here is the mass adaptation:
 
 * **Step size**, per chain: dual averaging towards the target acceptance probability
-  (Hoffman & Gelman 2014, NumPyro's ``dual_averaging``), restarted at 10 ε after each mass
-  update; the final step is the run's averaged log step, as in Stan and NumPyro.
+  (Hoffman & Gelman 2014), restarted at 10 ε after each mass update; the final step is the
+  run's averaged log step, as in Stan.
 * **Diagonal inverse mass**, shared by all chains: at the end of each window, from the
   window's draws *of every chain together* (a collective over the chain axis), as
   √(Var[x] / Var[∇U]) per coordinate, U the potential. That is the gradient-informed estimate
@@ -17,10 +18,6 @@ NumPyro's own adaptation switched off); the warmup that tunes them is written he
   Stan's per-chain estimate needs a 75-iteration start buffer and windows of 25 and 50 draws
   before its mass matrix helps; four chains' pooled draws and gradients do not.
 
-On the seed cohort (4 chains, seed 1) this took the warmup's trees from 27.4 to 14.8 leapfrog
-steps per iteration at 300 warmup iterations, and 200 iterations now do what 300 did (16.5–16.9
-steps per iteration; at 4 × 700 draws the gate passed in 8 of 8 seeds; README, Benchmarks).
-
 Sampling after warmup uses fixed step sizes and masses, so the draws are plain NUTS
 transitions: the adaptation changes how fast the chains mix, never what they sample.
 """
@@ -28,14 +25,18 @@ transitions: the adaptation changes how fast the chains mix, never what they sam
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
+from blackjax.adaptation.step_size import (
+    DualAveragingAdaptationState,
+    dual_averaging_adaptation,
+)
+from blackjax.mcmc.hmc import HMCState
 from jax import lax
-from numpyro.infer.hmc import hmc
-from numpyro.infer.hmc_util import dual_averaging
-from numpyro.infer.util import ParamInfo
 
 __all__ = [
     "NutsDraws",
@@ -50,17 +51,6 @@ CHAIN_AXIS = "chain"  # the axis name nuts_chain pools its mass estimate over
 _FIRST_WINDOW = 10  # draws per chain in the first mass window
 _FINAL_BUFFER = 50  # warmup iterations after the last mass update (step size only)
 _MIN_WARMUP = 20  # shorter warmups adapt the step size only
-# The start is not evaluated on its own: its potential and gradient would be a second copy of
-# the model's gradient in the compiled program (on the seed cohort 1.5 s of compilation and
-# 0.3 s of tracing). The first warmup transition starts instead from potential 1e100 and a
-# zero gradient, with a step of 1e-3: its first leapfrog step is a drift of 1e-3 M^-1 r, and
-# every later point of its tree carries its true potential and gradient. Each of those has
-# far lower energy than the start, so the transition moves to one of them (within ~0.03 of
-# the start) and from then on the chain's state is consistent. That one warmup transition is
-# not a NUTS transition; warmup transitions are discarded. (At a first step of 1 the drift
-# carried the chains far from their starts and the warmup did not recover: R-hat 2.07.)
-_START_POTENTIAL = 1e100
-_START_STEP = 1e-3
 
 
 def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
@@ -91,6 +81,64 @@ def tree_depths(max_tree_depth: int | tuple[int, int]) -> tuple[int, int]:
     if isinstance(max_tree_depth, tuple):
         return max_tree_depth
     return (max_tree_depth, max_tree_depth)
+
+
+class Tuning(NamedTuple):
+    """The kernel's parameters during warmup: ``step_size`` [], ``inverse_mass`` [dim] (the
+    diagonal, shared by the chains) and the step size's dual-averaging state."""
+
+    step_size: jax.Array
+    inverse_mass: jax.Array
+    dual: DualAveragingAdaptationState
+
+
+class Moments(NamedTuple):
+    """Welford moments of one chain's draws in the current mass window: ``n`` draws, and the
+    running mean and sum of squared deviations of the position and of ∇ log p (= −∇U)."""
+
+    n: jax.Array
+    mean_x: jax.Array
+    m2_x: jax.Array
+    mean_g: jax.Array
+    m2_g: jax.Array
+
+    @classmethod
+    def zeros(cls, dim: int) -> Moments:
+        z = jnp.zeros(dim)
+        return cls(jnp.zeros(()), z, z, z, z)
+
+    def add(self, x: jax.Array, g: jax.Array) -> Moments:
+        n = self.n + 1.0
+        dx, dg = x - self.mean_x, g - self.mean_g
+        mean_x, mean_g = self.mean_x + dx / n, self.mean_g + dg / n
+        return Moments(
+            n, mean_x, self.m2_x + dx * (x - mean_x), mean_g, self.m2_g + dg * (g - mean_g)
+        )
+
+
+class ChainState(NamedTuple):
+    """What one chain carries from iteration to iteration."""
+
+    hmc: HMCState
+    tuning: Tuning
+    moments: Moments
+
+
+class Schedule(NamedTuple):
+    """Per iteration [warmup + draws]: ``collect``, the draw enters the current mass window;
+    ``update``, the window ends with this draw (the mass is re-estimated after it)."""
+
+    collect: jax.Array
+    update: jax.Array
+
+    @classmethod
+    def make(cls, warmup: int, draws: int) -> Schedule:
+        collect = np.zeros(warmup + draws, bool)
+        update = np.zeros(warmup + draws, bool)
+        for a, b in adaptation_windows(warmup):
+            collect[a:b] = True
+            update[b - 1] = True
+        return cls(jnp.asarray(collect), jnp.asarray(update))
 
 
 @dataclass(frozen=True)
@@ -179,122 +227,124 @@ def nuts_chain(
     collective over that axis). :func:`sample_nuts` runs it; a study that vectorizes whole
     fits (simulation-based calibration) maps it itself. ``report``: a host callback made
     every few iterations, or None."""
-    init_kernel, sample_kernel = hmc(potential_fn=potential, algo="NUTS")
-    da_init, da_update = dual_averaging()
-    total = warmup + draws
-    ends = np.zeros(total, bool)  # a mass update after this iteration
-    collect = np.zeros(total, bool)  # the iteration's draw enters the current window
-    for a, b in adaptation_windows(warmup):
-        ends[b - 1] = True
-        collect[a:b] = True
-    schedule = (jnp.asarray(ends), jnp.asarray(collect))
+    kernel = blackjax.nuts.build_kernel()
+    dual_init, dual_update, dual_final = dual_averaging_adaptation(target_accept)
+    warmup_depth, sampling_depth = tree_depths(max_tree_depth)
+    schedule = Schedule.make(warmup, draws)
 
-    def record(state, step):
+    def logdensity(x):
+        return -potential(x)
+
+    def transition(i, key, state, tuning):
+        def run(depth):
+            return lambda: kernel(
+                key, state, logdensity, tuning.step_size, tuning.inverse_mass, depth
+            )
+
+        if True or warmup_depth == sampling_depth or warmup == 0:
+            return run(sampling_depth)()
+        return lax.cond(i < warmup, run(warmup_depth), run(sampling_depth))
+
+    def record(state: HMCState, info, step_size):
         out = {
-            "z": state.z,
+            "z": state.position,
             "stats": {
-                "n_steps": state.num_steps.astype(jnp.int32),
-                "diverging": state.diverging,
-                "energy": state.energy,
-                "acceptance_rate": state.accept_prob,
-                "step_size": step,
+                "n_steps": info.num_integration_steps.astype(jnp.int32),
+                "diverging": info.is_divergent,
+                "energy": info.energy,
+                "acceptance_rate": info.acceptance_rate,
+                "step_size": step_size,
             },
         }
         if values is not None:
-            out["values"] = values(state.z)
+            out["values"] = values(state.position)
         return out
 
-    def chain(key, x0):
-        # NumPyro's adaptation off: its warmup count only selects the warmup tree depth
-        if warmup > 0:  # see _START_POTENTIAL
-            x0 = ParamInfo(x0, jnp.asarray(_START_POTENTIAL, x0.dtype), jnp.zeros_like(x0))
-        state = init_kernel(
-            x0,
-            num_warmup=warmup,
-            adapt_step_size=False,
-            adapt_mass_matrix=False,
-            target_accept_prob=target_accept,
-            max_tree_depth=tree_depths(max_tree_depth),
-            rng_key=key,
+    def adapt(i, chain: ChainState, acceptance_rate) -> ChainState:
+        """One warmup iteration's adaptation of the step size and, at the end of a window,
+        of the inverse mass."""
+        tuning, moments = chain.tuning, chain.moments
+        dual = dual_update(tuning.dual, acceptance_rate)
+        step_size = jnp.where(i == warmup - 1, dual_final(dual), jnp.exp(dual.log_step_size))
+        finfo = jnp.finfo(step_size.dtype)
+        step_size = jnp.clip(step_size, finfo.tiny, finfo.max)
+        moments = jax.tree.map(
+            lambda new, old: jnp.where(schedule.collect[i], new, old),
+            moments.add(chain.hmc.position, chain.hmc.logdensity_grad),
+            moments,
         )
-        zeros = jnp.zeros(dim)
-        step0 = _START_STEP if warmup > 0 else 1.0
-        tune = (jnp.asarray(step0), jnp.ones(dim), da_init(jnp.log(10.0)))  # step, inverse mass
-        moments = (jnp.zeros(()), zeros, zeros, zeros, zeros)  # n, mean/M2 of x, of ∇U
-        shapes = jax.eval_shape(record, state, tune[0])
-        buffers = jax.tree.map(lambda v: jnp.zeros((draws, *v.shape), v.dtype), shapes)
+        # the predicate is the same on every chain, so the collective runs on all or none
+        window_ends = schedule.update[i]
+        inverse_mass = lax.cond(
+            window_ends, _pooled_inverse_mass, lambda m, v: v, moments, tuning.inverse_mass
+        )
+        # a new window and, for the new mass, a new step-size search
+        moments = jax.tree.map(
+            lambda z, m: jnp.where(window_ends, z, m), Moments.zeros(dim), moments
+        )
+        dual = jax.tree.map(lambda d0, d: jnp.where(window_ends, d0, d), dual_init(step_size), dual)
+        return ChainState(chain.hmc, Tuning(step_size, inverse_mass, dual), moments)
+
+    def chain(key, x0):
+        step0 = jnp.ones((), x0.dtype)
+        start = ChainState(
+            blackjax.nuts.init(x0, logdensity),
+            Tuning(step0, jnp.ones(dim, x0.dtype), dual_init(step0)),
+            Moments.zeros(dim),
+        )
+        dtype = x0.dtype
+        stats = {
+            "n_steps": jnp.int32,
+            "diverging": jnp.bool_,
+            "energy": dtype,
+            "acceptance_rate": dtype,
+            "step_size": dtype,
+        }
+        buffers = {
+            "z": jnp.zeros((draws, dim), dtype),
+            "stats": {k: jnp.zeros(draws, t) for k, t in stats.items()},
+        }
+        if values is not None:
+            buffers["values"] = jax.tree.map(
+                lambda v: jnp.zeros((draws, *v.shape), v.dtype), jax.eval_shape(values, x0)
+            )
 
         def body(i, carry):
-            state, tune, moments, buffers = carry
-            step, inverse_mass, _ = tune
-            adapt = state.adapt_state._replace(
-                step_size=step,
-                inverse_mass_matrix=inverse_mass,
-                mass_matrix_sqrt=1.0 / jnp.sqrt(inverse_mass),
-                mass_matrix_sqrt_inv=jnp.sqrt(inverse_mass),
-            )
-            state = sample_kernel(state._replace(adapt_state=adapt))
-            tune, moments = _adapt(
-                i, state, tune, moments, warmup, target_accept, schedule, (da_init, da_update)
-            )
+            chain, buffers = carry
+            hmc, info = transition(i, jax.random.fold_in(key, i), chain.hmc, chain.tuning)
+            step_size = chain.tuning.step_size
+            chain = chain._replace(hmc=hmc)
+            if warmup > 0:
+                chain = lax.cond(
+                    i < warmup, lambda c: adapt(i, c, info.acceptance_rate), lambda c: c, chain
+                )
             j = jnp.maximum(i - warmup, 0)  # warmup iterations write slot 0, later overwritten
-            buffers = jax.tree.map(lambda b, v: b.at[j].set(v), buffers, record(state, step))
+            buffers = jax.tree.map(
+                lambda b, v: b.at[j].set(v), buffers, record(hmc, info, step_size)
+            )
             if report is not None:
                 every = i % _EVERY == _EVERY - 1
                 lax.cond(every, lambda: jax.debug.callback(report), lambda: None)
-            return state, tune, moments, buffers
+            return chain, buffers
 
-        _, tune, _, out = lax.fori_loop(0, total, body, (state, tune, moments, buffers))
-        return {**out, "inverse_mass": tune[1]}
+        chain, out = lax.fori_loop(0, warmup + draws, body, (start, buffers))
+        return {**out, "inverse_mass": chain.tuning.inverse_mass}
 
     return chain
 
 
-def _adapt(i, state, tune, moments, warmup, target_accept, schedule, dual):
-    """One warmup iteration's adaptation (a no-op once ``i >= warmup``)."""
-    step, inverse_mass, da = tune
-    ends, collect = schedule
-    da_init, da_update = dual
-    warm = i < warmup
-    da_new = da_update(target_accept - state.accept_prob, da)
-    log_step, log_step_avg = da_new[0], da_new[1]
-    step_new = jnp.exp(jnp.where(i == warmup - 1, log_step_avg, log_step))
-    step_new = jnp.clip(step_new, jnp.finfo(step.dtype).tiny, jnp.finfo(step.dtype).max)
-
-    # Welford moments of the window's draws and potential gradients
-    n, mx, m2x, mg, m2g = moments
-    n1 = n + 1.0
-    dx, dg = state.z - mx, state.z_grad - mg
-    mx1, mg1 = mx + dx / n1, mg + dg / n1
-    updated = (n1, mx1, m2x + dx * (state.z - mx1), mg1, m2g + dg * (state.z_grad - mg1))
-    moments_new = jax.tree.map(lambda a, b: jnp.where(collect[i], a, b), updated, moments)
-
-    # the predicate is the same on every chain, so the collective runs on all or none
-    inverse_new = lax.cond(ends[i], _pooled_inverse_mass, lambda m, v: v, moments_new, inverse_mass)
-    restart = ends[i]
-    moments_new = jax.tree.map(lambda x: jnp.where(restart, jnp.zeros_like(x), x), moments_new)
-    da_new = jax.tree.map(
-        lambda a, b: jnp.where(restart, a, b), da_init(jnp.log(10.0 * step_new)), da_new
-    )
-    new = (step_new, inverse_new, da_new)
-    return (
-        jax.tree.map(lambda a, b: jnp.where(warm, a, b), new, tune),
-        jax.tree.map(lambda a, b: jnp.where(warm, a, b), moments_new, moments),
-    )
-
-
-def _pooled_inverse_mass(moments, previous):
+def _pooled_inverse_mass(moments: Moments, previous):
     """√(Var[x] / Var[∇U]) per coordinate over the window's draws of all chains, regularised
     as Stan does; coordinates whose draws or gradients did not vary keep ``previous``."""
-    n, mx, m2x, mg, m2g = moments
-    total = lax.psum(n, CHAIN_AXIS)
+    total = lax.psum(moments.n, CHAIN_AXIS)
 
     def pooled_var(mean, m2):  # Chan et al.'s combination of per-chain moments
-        grand = lax.psum(n * mean, CHAIN_AXIS) / total
-        spread = lax.psum(m2, CHAIN_AXIS) + lax.psum(n * (mean - grand) ** 2, CHAIN_AXIS)
+        grand = lax.psum(moments.n * mean, CHAIN_AXIS) / total
+        spread = lax.psum(m2, CHAIN_AXIS) + lax.psum(moments.n * (mean - grand) ** 2, CHAIN_AXIS)
         return spread / (total - 1.0)
 
-    vx, vg = pooled_var(mx, m2x), pooled_var(mg, m2g)
+    vx = pooled_var(moments.mean_x, moments.m2_x)
+    vg = pooled_var(moments.mean_g, moments.m2_g)
     ok = (vx > 0) & (vg > 0) & jnp.isfinite(vx) & jnp.isfinite(vg)
     estimate = jnp.sqrt(jnp.where(ok, vx, 1.0) / jnp.where(ok, vg, 1.0))
     regularised = (total / (total + 5.0)) * estimate + 1e-3 * (5.0 / (total + 5.0))

@@ -12,9 +12,10 @@ Layout (ArviZ 1.x conventions, so every ``arviz_stats`` / ``arviz_plots`` functi
 * ``log_likelihood``: pointwise log-likelihood ``[chain, draw, stroke, feature]`` with NaN in
   masked cells (sum over ``feature`` with ``skipna`` for a per-stroke log-likelihood before LOO).
 
-Root attributes: ``rowbayes_version``, ``model_name``, ``method`` (nuts/svi/map), ``config``
-(JSON text: NetCDF attributes cannot hold dicts; read it back with :func:`read_config`),
-``created`` (ISO 8601, UTC), ``num_chains``, ``num_draws``, plus the caller's ``extra_attrs``.
+Root attributes: ``rowbayes_version``, ``model_name``, ``method`` (nuts/svi/least_squares),
+``config`` (JSON text: NetCDF attributes cannot hold dicts; read it back with
+:func:`read_config`), ``created`` (ISO 8601, UTC), ``num_chains``, ``num_draws``, plus the
+caller's ``extra_attrs``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ import xarray as xr
 from .._atomic import atomic_write
 
 __all__ = [
-    "to_datatree",
     "to_datatree_from_samples",
     "save_datatree",
     "load_datatree",
@@ -53,90 +53,6 @@ _RESERVED_ATTRS = (
 
 # --------------------------------------------------------------------------------------------
 # building
-
-
-def to_datatree(
-    mcmc,
-    *,
-    athlete_ids: Sequence[str],
-    feature_names: Sequence[str],
-    obs,
-    obs_mask=None,
-    stroke_athlete,
-    posterior_predictive: Mapping | None = None,
-    log_likelihood=None,
-    config: Mapping | None = None,
-    model_name: str,
-    dims: Mapping[str, Sequence[str]] | None = None,
-    extra_attrs: Mapping | None = None,
-    obs_name: str = "obs",
-) -> xr.DataTree:
-    """Convert a finished ``numpyro.infer.MCMC`` run into a posterior ``DataTree``.
-
-    ``posterior`` and ``sample_stats`` come from ``arviz.from_numpyro`` (run ``mcmc.run`` with
-    ``extra_fields=("num_steps", "energy", "diverging")`` so tree depth, BFMI and divergences can
-    be checked). Dims of sites not named in ``dims`` are inferred from the model's plates.
-
-    Parameters
-    ----------
-    mcmc : numpyro.infer.MCMC
-        A fitted MCMC object (its model is re-traced once, with the arguments of ``run``).
-    athlete_ids, feature_names : coordinate values of the ``athlete`` and ``feature`` dims.
-    obs : array [stroke, feature]
-        Observations; values in masked cells are ignored (stored as NaN).
-    obs_mask : bool array [stroke, feature], optional
-        True where observed. Default: where ``obs`` is finite.
-    stroke_athlete : array [stroke]
-        Athlete of each stroke: ids (strings) or integer indices into ``athlete_ids``.
-    posterior_predictive : dict name -> array [chain, draw, stroke, feature], optional
-    log_likelihood : array [chain, draw, stroke, feature] or dict name -> array, optional
-        ``None`` (default): computed from the model by ``numpyro.infer.log_likelihood``
-        (through ``arviz.from_numpyro(log_likelihood=True)``). ``False``: no such group.
-        An array is stored under ``obs_name``. Masked cells are set to NaN.
-    config : dict
-        The run configuration; stored as a JSON string in the ``config`` attribute.
-    model_name : str
-    dims : dict variable -> list of dim names, e.g. ``{"alpha": ["athlete"]}``
-        Overrides / extends the plate-inferred dims. ``obs_name`` defaults to
-        ``["stroke", "feature"]``.
-    extra_attrs : dict, optional
-        More root attributes (values made NetCDF-safe: bools -> int, dicts -> JSON).
-    obs_name : str
-        Name of the observed site (and of its log-likelihood / predictive variable).
-    """
-    import arviz_base
-    from arviz_base.io_numpyro import infer_dims
-
-    data = _Data.make(athlete_ids, feature_names, obs, obs_mask, stroke_athlete)
-    all_dims = _merge_dims(infer_dims(mcmc.sampler.model, mcmc._args, mcmc._kwargs), obs_name, dims)
-
-    compute_ll = log_likelihood is None
-    dt_np = arviz_base.from_numpyro(
-        mcmc, coords=data.coords, dims=all_dims, log_likelihood=compute_ll
-    )
-    groups = {"posterior": dt_np["posterior"].to_dataset()}
-    if "sample_stats" in dt_np.children:
-        groups["sample_stats"] = dt_np["sample_stats"].to_dataset()
-    if compute_ll:
-        ll = dt_np["log_likelihood"].to_dataset() if "log_likelihood" in dt_np.children else None
-    elif log_likelihood is False:
-        ll = None
-    else:
-        ll = _draws_dataset(_as_named(log_likelihood, obs_name), data, all_dims, "log_likelihood")
-    if ll is not None:
-        groups["log_likelihood"] = _mask_cells(ll, data)
-    kernel = type(mcmc.sampler).__name__.lower()
-    return _assemble(
-        groups,
-        data,
-        obs_name=obs_name,
-        posterior_predictive=posterior_predictive,
-        dims=all_dims,
-        method=kernel if kernel in ("nuts", "hmc") else "mcmc",
-        config=config,
-        model_name=model_name,
-        extra_attrs={"num_warmup": int(mcmc.num_warmup), **dict(extra_attrs or {})},
-    )
 
 
 def to_datatree_from_samples(
@@ -160,27 +76,45 @@ def to_datatree_from_samples(
     extra_attrs: Mapping | None = None,
     obs_name: str = "obs",
 ) -> xr.DataTree:
-    """Build the same ``DataTree`` as :func:`to_datatree` from draws grouped by chain.
+    """Build a posterior ``DataTree`` from draws grouped by chain.
 
-    For SVI (draws from the guide: ``[1, draw, ...]``), MAP (``[1, 1, ...]``) or MCMC draws
-    that were already extracted. The root attribute ``method`` records which.
+    For NUTS draws (``[chain, draw, ...]``), SVI (draws from the guide: ``[1, draw, ...]``) or
+    least squares (bootstrap replicates, ``[1, replicate, ...]``). The root attribute
+    ``method`` records which.
 
     Parameters
     ----------
     samples : dict name -> array [chain, draw, ...]
-    method : "nuts" | "svi" | "map" (or another label)
+    athlete_ids, feature_names : coordinate values of the ``athlete`` and ``feature`` dims.
+    obs : array [stroke, feature]
+        Observations; values in masked cells are ignored (stored as NaN).
+    obs_mask : bool array [stroke, feature], optional
+        True where observed. Default: where ``obs`` is finite.
+    stroke_athlete : array [stroke]
+        Athlete of each stroke: ids (strings) or integer indices into ``athlete_ids``.
+    method : "nuts" | "svi" | "least_squares" (or another label)
     sample_stats : dict name -> array, optional
         Arrays ``[chain, draw]`` (e.g. ``diverging``, ``energy``) get the sample dims; any other
         array (e.g. an SVI loss trace ``[step]``) is stored with its own dims
         (``elbo_loss`` / ``loss`` get ``svi_step``).
-    log_likelihood : array [chain, draw, stroke, feature] or dict, optional
-        When ``None`` and ``model`` is given it is computed with
+    posterior_predictive : dict name -> array [chain, draw, stroke, feature], optional
+    log_likelihood : array [chain, draw, stroke, feature] or dict name -> array, optional
+        An array is stored under ``obs_name``; masked cells are set to NaN. When ``None`` and
+        ``model`` is given it is computed with
         ``numpyro.infer.log_likelihood(model, samples, *model_args, **model_kwargs)``;
         when ``None`` without a model (or ``False``) there is no ``log_likelihood`` group.
     model, model_args, model_kwargs : the NumPyro model and the arguments it was fitted with,
         optional: used to compute the log-likelihood and to infer dims from plates.
-
-    The other parameters are as in :func:`to_datatree`.
+    config : dict
+        The run configuration; stored as a JSON string in the ``config`` attribute.
+    model_name : str
+    dims : dict variable -> list of dim names, e.g. ``{"alpha": ["athlete"]}``
+        Overrides / extends the plate-inferred dims. ``obs_name`` defaults to
+        ``["stroke", "feature"]``.
+    extra_attrs : dict, optional
+        More root attributes (values made NetCDF-safe: bools -> int, dicts -> JSON).
+    obs_name : str
+        Name of the observed site (and of its log-likelihood / predictive variable).
     """
     import arviz_base
 

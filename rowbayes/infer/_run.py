@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import jax
@@ -23,7 +24,7 @@ from ._sysid import fit_sysid
 
 __all__ = ["Fit", "fit_table", "parameter_names", "METHODS"]
 
-METHODS = ("nuts", "svi", "map")
+METHODS = ("nuts", "svi", "least_squares")
 PRIOR_DRAWS = 400  # draws in the posterior file's `prior` group
 
 
@@ -85,6 +86,9 @@ def fit_table(
     likelihood (their cells are masked) so the posterior predictive can be checked on strokes
     the fit has not seen.
     """
+    if method == "map":  # the old name of least squares
+        warnings.warn('method="map" is deprecated: use "least_squares"', FutureWarning, 2)
+        method = "least_squares"
     if method not in METHODS:
         raise ValueError(f"method={method!r} must be one of {', '.join(METHODS)}")
     data = cohort_data(table, spec, source)
@@ -149,7 +153,7 @@ def fit_table(
         tree["observed_data"] = tree["observed_data"].to_dataset().assign(holdout=("stroke", held))
     if sysid is not None:
         tree.attrs["sysid_jacobian_rank"] = ",".join(map(str, sysid.jac_rank))
-    names = [n for n in parameter_names(spec) if n in samples]  # map: no population level
+    names = [n for n in parameter_names(spec) if n in samples]  # least squares: no population level
     diagnostics = convergence_diagnostics(tree, names)  # read by the gate and the summary
     gate = check_convergence(tree, names, diagnostics=diagnostics)
     record_gate(tree, gate)

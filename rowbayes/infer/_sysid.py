@@ -3,8 +3,8 @@
 Weighted nonlinear least squares (eq. 23/25) of each athlete's stroke features against the
 steady-state simulator, no pooling: a Latin-hypercube global search, trust-region refinement
 (``scipy.optimize.least_squares`` with exact JAX Jacobians), a Gauss–Newton covariance and a
-stroke block bootstrap. The bootstrap replicates are stored as the draws of a ``map`` posterior
-file, so downstream tools read it like any other.
+stroke block bootstrap. The bootstrap replicates are stored as the draws of a
+``least_squares`` posterior file, so downstream tools read it like any other.
 """
 
 from __future__ import annotations
@@ -157,5 +157,5 @@ def fit_sysid(
     samples = {}
     for i, (n, t) in enumerate(zip(names, transforms)):
         samples[n] = np.asarray(_inverse(t, jnp.asarray(boot[:, :, i])))[None]
-    result = FitResult(samples, {}, None, None, "map")
+    result = FitResult(samples, {}, None, None, "least_squares")
     return result, SysIdEstimate(names, est, cov, boot, cost, rank)
