@@ -107,3 +107,15 @@ def test_progress_bar_counts_every_chain(capsys, monkeypatch, chains):
     assert counted == [total]
     err = capsys.readouterr().err
     assert f"NUTS, {chains} chains" in err and f"{total}/{total}" in err
+
+
+def test_a_seed_reproduces_its_draws_on_one_machine():
+    """The same key gives the same draws (here, in one process); another key other draws."""
+
+    def run(seed):
+        key = jax.random.key(seed)
+        return sample_nuts(gaussian_potential, far_starts(2), key, warmup=30, draws=20).z
+
+    a, b, c = run(5), run(5), run(6)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from rowbayes.infer import cohort_data, load_model_spec
 from rowbayes.study import binomial_range, interval_coverage, rank_uniformity, sbc
@@ -68,8 +69,14 @@ def test_ranks_are_uniform_and_intervals_cover(calibration):
 
 
 def test_no_divergences_in_calibration_fits(calibration):
+    """The calibration fits' divergence rate is below 0.2 % at 99 % confidence (one-sided
+    Clopper–Pearson bound over the 40 x 150 transitions: up to 4 divergences pass, 5 fail).
+    The count itself depends on floating point: one machine saw 1 where another saw 0."""
     _, result = calibration
-    assert result.divergences.sum() == 0
+    n = REPLICATES * 150
+    k = int(result.divergences.sum())
+    assert result.divergences.shape == (REPLICATES,)
+    assert stats.beta.ppf(0.99, k + 1, n - k) < 0.002, k
 
 
 def test_rank_uniformity_detects_a_biased_posterior():

@@ -16,7 +16,7 @@ from numpyro.infer.util import constrain_fn, potential_energy
 
 from ._config import ModelSpec
 from ._model import CohortData, observation_model, prior_draws, rowing_model
-from ._nuts import sample_nuts, tree_depths
+from ._nuts import sample_nuts
 
 __all__ = ["FitResult", "fit_nuts", "fit_svi", "prior_predictive"]
 
@@ -93,7 +93,7 @@ def fit_nuts(
     warmup: int = 1000,
     seed: int = 0,
     target_accept: float = 0.8,
-    max_tree_depth: int | tuple[int, int] = (5, 8),
+    max_tree_depth: int = 8,
     init_params: dict | None = None,
     progress: bool = True,
 ) -> FitResult:
@@ -101,10 +101,8 @@ def fit_nuts(
     vectorized when there are fewer devices than chains, with a warmup that pools the
     chains' draws and gradients for the mass matrix (:mod:`rowbayes.infer._nuts`).
 
-    ``max_tree_depth`` is ``(warmup, sampling)``: warmup trees stop at depth 5 (31 leapfrog
-    steps). Before the first mass update, a posterior that knows one parameter to 1 % of
-    another's spread makes full-depth trees of 255 steps; a capped tree is still a valid
-    transition, and the adaptation only needs the chain to move.
+    ``max_tree_depth``: the most tree doublings, in warmup and sampling (depth 8: up to 255
+    leapfrog steps); a capped tree is still a valid transition, only a shorter one.
 
     ``init_params``: unconstrained starting points [chain, ...] (``PriorDraws.initial_params``);
     by default each chain starts at the median of 15 prior draws (NumPyro's
@@ -146,7 +144,7 @@ def fit_nuts(
     flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in samples.items()}
     stats = {
         **{k: v for k, v in run.stats.items() if k != "n_steps"},
-        **tree_stats(run.stats["n_steps"], tree_depths(max_tree_depth)[1]),
+        **tree_stats(run.stats["n_steps"], max_tree_depth),
     }
     ppc, ll = _predictive_and_loglik(k_ppc, data, spec, flat, chains)
     return FitResult(samples, stats, ppc, ll, "nuts")

@@ -20,6 +20,10 @@ BlackJAX's dual averaging; the one part written here is the mass adaptation:
 
 Sampling after warmup uses fixed step sizes and masses, so the draws are plain NUTS
 transitions: the adaptation changes how fast the chains mix, never what they sample.
+
+Warmup and sampling trees share one maximum depth: the kernel takes it as a compile-time
+constant, and a second depth would compile a second copy of the kernel and of the model's
+gradient inside it.
 """
 
 from __future__ import annotations
@@ -43,7 +47,6 @@ __all__ = [
     "sample_nuts",
     "nuts_chain",
     "adaptation_windows",
-    "tree_depths",
     "CHAIN_AXIS",
 ]
 
@@ -74,13 +77,6 @@ def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
         windows.append((start, stop))
         start, size = stop, 2 * size
     return windows
-
-
-def tree_depths(max_tree_depth: int | tuple[int, int]) -> tuple[int, int]:
-    """``(warmup, sampling)`` maximum tree depths from one depth for both, or a pair."""
-    if isinstance(max_tree_depth, tuple):
-        return max_tree_depth
-    return (max_tree_depth, max_tree_depth)
 
 
 class Tuning(NamedTuple):
@@ -167,7 +163,7 @@ def sample_nuts(
     warmup: int,
     draws: int,
     target_accept: float = 0.8,
-    max_tree_depth: int | tuple[int, int] = (5, 8),
+    max_tree_depth: int = 8,
     values=None,
     progress: bool = False,
 ) -> NutsDraws:
@@ -176,7 +172,8 @@ def sample_nuts(
 
     Chains run in parallel over the local devices (``jax.pmap``; on a CPU, host devices) when
     there are enough, else vectorized (``jax.vmap``) on one; the mass estimate is a
-    collective over the chains either way. ``max_tree_depth``: one depth, or (warmup, sampling).
+    collective over the chains either way. ``max_tree_depth``: the most tree doublings
+    (a tree of depth d has up to 2^d - 1 leapfrog steps), in warmup and sampling alike.
     ``values``: a function of one flat draw (a pytree of arrays), evaluated for every draw
     inside the chains' program, e.g. a model's constrained and deterministic sites.
     """
@@ -217,7 +214,7 @@ def nuts_chain(
     warmup: int,
     draws: int,
     target_accept: float = 0.8,
-    max_tree_depth: int | tuple[int, int] = (5, 8),
+    max_tree_depth: int = 8,
     values=None,
     report=None,
 ):
@@ -229,21 +226,10 @@ def nuts_chain(
     every few iterations, or None."""
     kernel = blackjax.nuts.build_kernel()
     dual_init, dual_update, dual_final = dual_averaging_adaptation(target_accept)
-    warmup_depth, sampling_depth = tree_depths(max_tree_depth)
     schedule = Schedule.make(warmup, draws)
 
     def logdensity(x):
         return -potential(x)
-
-    def transition(i, key, state, tuning):
-        def run(depth):
-            return lambda: kernel(
-                key, state, logdensity, tuning.step_size, tuning.inverse_mass, depth
-            )
-
-        if True or warmup_depth == sampling_depth or warmup == 0:
-            return run(sampling_depth)()
-        return lax.cond(i < warmup, run(warmup_depth), run(sampling_depth))
 
     def record(state: HMCState, info, step_size):
         out = {
@@ -286,9 +272,13 @@ def nuts_chain(
         return ChainState(chain.hmc, Tuning(step_size, inverse_mass, dual), moments)
 
     def chain(key, x0):
+        # The start's log density and gradient are evaluated at the first iteration, inside
+        # the loop (NaN until then, so that no use of them could pass unnoticed): the loop body
+        # then holds both evaluations of the model's gradient, which compiles faster than a
+        # separate evaluation before the loop.
         step0 = jnp.ones((), x0.dtype)
         start = ChainState(
-            blackjax.nuts.init(x0, logdensity),
+            HMCState(x0, jnp.full((), jnp.nan, x0.dtype), jnp.full_like(x0, jnp.nan)),
             Tuning(step0, jnp.ones(dim, x0.dtype), dual_init(step0)),
             Moments.zeros(dim),
         )
@@ -311,8 +301,18 @@ def nuts_chain(
 
         def body(i, carry):
             chain, buffers = carry
-            hmc, info = transition(i, jax.random.fold_in(key, i), chain.hmc, chain.tuning)
+            start = lax.cond(
+                i == 0, lambda s: blackjax.nuts.init(s.position, logdensity), lambda s: s, chain.hmc
+            )
             step_size = chain.tuning.step_size
+            hmc, info = kernel(
+                jax.random.fold_in(key, i),
+                start,
+                logdensity,
+                step_size,
+                chain.tuning.inverse_mass,
+                max_tree_depth,
+            )
             chain = chain._replace(hmc=hmc)
             if warmup > 0:
                 chain = lax.cond(

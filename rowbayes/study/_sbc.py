@@ -50,7 +50,7 @@ def sbc(
     n_ranks: int = 99,
     seed: int = 0,
     target_accept: float = 0.9,
-    max_tree_depth: int | tuple[int, int] = 6,
+    max_tree_depth: int = 6,
 ) -> SBCResult:
     """Run ``replicates`` prior -> data -> NUTS fits on the design of ``data`` (its athletes,
     strokes and rate bins; its observed values are not used).
