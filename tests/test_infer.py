@@ -27,13 +27,18 @@ from rowbayes.infer._fit import tree_stats
 from rowbayes.infer._model import _forward, _inverse
 
 MODELS = Path(__file__).parents[1] / "models"
-PARAMS = ("alpha", "recovery_blend", "thrust_scale")
+PARAMS = ("alpha", "recovery_blend", "thrust_scale", "drive_fraction", "beta")
 
 
 def _small_spec():
     """seed_hull_imu with a coarser simulator grid (v_mean within 2e-4) to keep tests quick."""
     spec = load_model_spec(MODELS / "seed_hull_imu.toml")
     return dataclasses.replace(spec, n_drive=8, n_recovery=8)
+
+
+def _student_spec():
+    """The small spec with a Student-t likelihood and no discrepancy: the other family."""
+    return dataclasses.replace(_small_spec(), likelihood="student_t", nu=5.0, discrepancy=None)
 
 
 def _cohort(spec, n_athletes, n_strokes, seed):
@@ -45,8 +50,11 @@ def _cohort(spec, n_athletes, n_strokes, seed):
             "stroke_rate_spm": 30.0 + rng.normal(0.0, 0.4, n_athletes * n_strokes),
         }
     )
+    # the noise and offsets scale with the features' spread and level: take them from the
+    # seed cohort's pipeline features
+    real = pd.read_csv(Path(__file__).parents[1] / "data" / "seed_cohort_features.csv")
     for f in spec.features:
-        tab[f] = 0.0
+        tab[f] = rng.choice(real[f].dropna().to_numpy(), len(tab))
     draw = prior_predictive(jax.random.key(seed), cohort_data(tab, spec), spec, draws=1)
     obs = np.asarray(draw["obs"][0])
     for j, f in enumerate(spec.features):
@@ -64,23 +72,28 @@ def recovery():
 
 
 def test_posterior_narrows_where_the_fisher_information_says(recovery):
-    """Expected Fisher information of each transformed parameter, I = Σ (∂μ/∂u / σ)² over an
-    athlete's strokes, at the prior median: where I·prior_var ≫ 1 the data must shrink the
-    posterior well below the prior; where ≪ 1 the posterior stays near the prior."""
+    """Expected Fisher information of each transformed parameter at the prior median,
+    I = Σ_f (∂μ_f/∂u)² / (σ_f²/n + s_f²) for an athlete's mean of n strokes, σ_f the stroke
+    noise and s_f the budget's per-athlete offset: where I·prior_var ≫ 1 the data must shrink
+    the posterior well below the prior; where ≪ 1 the posterior stays near the prior."""
     spec, tab, _, fit = recovery
     data = fit.data
     sigma = data.feature_scale * 1.0  # noise prior scale: typical σ_f
+    offset = np.asarray(data.feature_level) * np.asarray(spec.discrepancy.athlete)
     rate = float(np.mean(data.pair_rate))
     u0 = {p.name: p.loc.loc for p in spec.inferred}
 
     def mu(u):
         vals = {k: _inverse(spec.param(k).transform, u[i]) for i, k in enumerate(PARAMS)}
-        return predict_features({**vals, "beta": 0.15}, rate, spec)
+        return predict_features(vals, rate, spec)
 
-    J = jax.jacfwd(mu)(jnp.array([u0["alpha"], u0["recovery_blend"], u0["thrust_scale"]]))
+    J = jax.jacfwd(mu)(jnp.array([u0[k] for k in PARAMS]))
     n_per = data.n_strokes / data.n_athletes
-    info = n_per * np.sum((np.asarray(J) / sigma[:, None]) ** 2, axis=0)
-    prior_var = np.array([p.loc.scale**2 + p.scale_prior**2 for p in spec.inferred])
+    var = sigma**2 / n_per + offset**2
+    info = np.sum(np.asarray(J) ** 2 / var[:, None], axis=0)
+    prior_var = np.array(
+        [spec.param(k).loc.scale ** 2 + spec.param(k).scale_prior ** 2 for k in PARAMS]
+    )
     ratio = dict(zip(PARAMS, info * prior_var, strict=True))
     # measured: posterior sd / prior sd of the transformed parameter, median over athletes
     post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
@@ -120,7 +133,7 @@ def test_predictive_and_loglik_come_from_the_recorded_draws():
     from rowbayes.infer._fit import _predictive_and_loglik
     from rowbayes.infer._model import observation_model, rowing_model
 
-    spec = _small_spec()
+    spec = _student_spec()
     tab, _ = _cohort(spec, n_athletes=3, n_strokes=6, seed=2)
     data = cohort_data(tab, spec)
     data = dataclasses.replace(data, mask=data.mask & (np.arange(data.n_strokes) % 5 != 0)[:, None])
@@ -145,8 +158,13 @@ def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
 
     from rowbayes.infer._model import _basis_for, rowing_model
 
-    spec = _small_spec()
-    tab, _ = _cohort(spec, n_athletes=3, n_strokes=6, seed=2)
+    # the drive fraction fixed: the basis is then exact (inferred, it is a second-order Taylor
+    # expansion, tests/test_sim.py)
+    small = _small_spec()
+    fixed = dataclasses.replace(small.param("drive_fraction"), level="fixed", value=0.45)
+    params = tuple(fixed if p.name == "drive_fraction" else p for p in small.parameters)
+    spec = dataclasses.replace(small, parameters=params)
+    tab, _ = _cohort(small, n_athletes=3, n_strokes=6, seed=2)
     data = cohort_data(tab, spec)
     assert _basis_for(data, spec) is not None
     plain = dataclasses.replace(data, kinematics=None)
@@ -167,14 +185,16 @@ def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
         assert float(a) == pytest.approx(float(b), rel=1e-12)
         for k in ga:
             np.testing.assert_allclose(ga[k], gb[k], rtol=1e-9, atol=1e-9 * float(jnp.abs(a)))
-    # beta is fixed in the spec and sets the basis key: another value must not reuse it
-    params = [dataclasses.replace(p, value=0.3) if p.name == "beta" else p for p in spec.parameters]
-    other = dataclasses.replace(spec, parameters=tuple(params))
-    assert _basis_for(data, other) is None
-    # a spec that infers the drive fraction changes the kinematics: no basis at all
-    eight = load_model_spec(MODELS / "eight_hull_imu_gps.toml")
-    tab8 = tab.assign(**{f: 0.0 for f in eight.features})
-    assert cohort_data(tab8, eight).kinematics is None
+    # the preset's overrides set the basis key: other force-curve values must not reuse it
+    overrides = tuple((k, 2.4) if k == "beta_a" else (k, v) for k, v in spec.overrides)
+    assert _basis_for(data, dataclasses.replace(spec, overrides=overrides)) is None
+    # a spec that infers a parameter the basis cannot carry (a force-curve shape) has none
+    shape = dataclasses.replace(
+        spec.param("beta"), name="beta_a", loc=type(spec.param("beta").loc)(0.96, 0.1)
+    )
+    params = (*spec.parameters, shape)
+    tab8 = tab.assign(**{f: 0.0 for f in spec.features})
+    assert cohort_data(tab8, dataclasses.replace(spec, parameters=params)).kinematics is None
 
 
 def test_svi_draws_carry_predictive_and_loglik():
@@ -289,7 +309,7 @@ def test_least_squares_is_the_seeds_sysid_per_athlete():
     assert res.samples["alpha"].shape == (1, 3, 3)
     for a in range(3):
         rows = data.stroke_athlete == a
-        vals = {k: truth[k][a] for k in PARAMS} | {"beta": 0.15}
+        vals = {k: truth[k][a] for k in PARAMS}
         mu = np.stack([np.asarray(predict_features(vals, r, spec)) for r in data.pair_rate])
         res_t = np.where(
             data.mask[rows], (data.obs[rows] - mu[data.stroke_pair[rows]]) / data.feature_scale, 0.0
@@ -297,12 +317,18 @@ def test_least_squares_is_the_seeds_sysid_per_athlete():
         assert est.cost[a] <= 0.5 * np.sum(res_t**2) * (1 + 1e-6)
     sd = np.sqrt(np.diagonal(est.gn_cov, axis1=1, axis2=2))
     prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in spec.inferred])
-    i_alpha = est.names.index("alpha")
-    assert np.all(sd[:, i_alpha] > prior_sd[i_alpha])  # α: not identifiable from these
-    # the pairs' precomputed kinematics are the same strokes as solving them in every residual
+    # relative to its prior, α stays poorly identified, while the drive fraction, which the
+    # pipeline measures directly, is pinned down (where α and β trade, the Gauss-Newton
+    # covariance of the others can blow up: the seed's intervals are not to be trusted)
+    ratio = dict(zip(est.names, (sd / prior_sd).T, strict=True))
+    assert np.all(ratio["alpha"] > 0.3), ratio
+    assert np.all(ratio["drive_fraction"] < 0.1), ratio
+    # the pairs' precomputed kinematics give the strokes of solving them in every residual, to
+    # the basis' second order in the drive fraction (features within 0.05 %): the estimates
+    # agree to 0.002 on the sampling scale (measured 7e-4: 0.07 % in α, the blend, ...)
     assert data.kinematics is not None
     _, est_solved = fit_sysid(dataclasses.replace(data, kinematics=None), spec, bootstrap=3)
-    np.testing.assert_allclose(est_solved.estimate, est.estimate, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(est_solved.estimate, est.estimate, rtol=0, atol=2e-3)
     # the posterior file of the path, for one of these athletes (the same residual shapes)
     one = tab[tab.athlete_id == "A00"]
     fit = fit_table(one, spec, method="least_squares", seed=0, progress=False)
@@ -372,53 +398,83 @@ def test_fit_cli(tmp_path, capsys):
     assert not (tmp_path / "y.nc").exists()
 
 
-def test_discrepancy_offsets_each_athletes_prediction_by_rho_sigma_z(tmp_path):
-    """``likelihood.discrepancy``: at the same parameters, ``mu_pair`` moves by
-    δ_af = z_af ρ_f τ_f s_f, the same for every rate bin of one athlete; a fit records ρ, z and
-    their prior in the posterior file."""
+def test_offsets_integrated_out_are_the_multivariate_normal():
+    """Conditioning, each athlete's offsets δ_af ~ N(0, s_f²) are integrated out: the factor
+    equals the log-density of the athlete's strokes of each feature under N(μ, σ²I + s²11ᵀ)
+    (SciPy), and the recorded shift is E[δ | y] = s² 1ᵀ (σ²I + s²11ᵀ)⁻¹ (y − μ)."""
+    from numpyro.handlers import seed, substitute
+    from scipy import stats
+
+    from rowbayes.infer._model import _noise_sd, _offset_marginal
+
+    spec = _small_spec()
+    tab, _ = _cohort(spec, n_athletes=2, n_strokes=5, seed=4)
+    tab.loc[tab.index[:2], "stroke_rate_spm"] = 34.0  # athlete A00: two rate bins
+    data = cohort_data(tab, spec)
+    data = dataclasses.replace(data, mask=data.mask & (np.arange(data.n_strokes) != 3)[:, None])
+    nf = len(spec.features)
+    rng = np.random.default_rng(1)
+    mu_pair = jnp.asarray(data.obs.mean(0) + 0.1 * data.feature_scale * rng.normal(size=(3, nf)))
+    tau, rho = jnp.linspace(0.5, 1.5, nf), jnp.linspace(0.7, 1.3, nf)
+    marginal = substitute(seed(_offset_marginal, 0), data={"discrepancy_scale": rho})
+    log_p, shift = marginal(data, spec, mu_pair, tau, data.obs_filled())
+    sigma = np.asarray(_noise_sd(data, tau))
+    s = np.asarray(data.feature_level) * np.asarray(spec.discrepancy.athlete) * np.asarray(rho)
+    ref, ref_shift = 0.0, np.zeros((2, nf))
+    for a in range(2):
+        for f in range(nf):
+            rows = (data.stroke_athlete == a) & data.mask[:, f]
+            r = data.obs[rows, f] - np.asarray(mu_pair)[data.stroke_pair[rows], f]
+            cov = sigma[f] ** 2 * np.eye(rows.sum()) + s[f] ** 2
+            ref += stats.multivariate_normal(np.zeros(rows.sum()), cov).logpdf(r)
+            ref_shift[a, f] = s[f] ** 2 * np.sum(np.linalg.solve(cov, r))
+    assert float(log_p) == pytest.approx(ref, rel=1e-10)
+    np.testing.assert_allclose(np.asarray(shift), ref_shift, rtol=1e-9)
+
+
+def test_generative_offsets_are_budget_sized_and_shared_per_athlete():
+    """Generating (obs=None), ``mu_pair`` moves by δ_af + c_f at the same parameters:
+    δ_af = L_f a_f ρ_f z_af (the same for every rate bin of an athlete) and c_f = L_f b_f z_f,
+    with L_f the feature's typical value and a_f, b_f the budget's fractions."""
     from numpyro.handlers import seed, substitute, trace
 
     from rowbayes.infer import rowing_model
 
-    base = _small_spec()
-    spec = dataclasses.replace(base, discrepancy=0.5)
-    tab, _ = _cohort(base, n_athletes=2, n_strokes=6, seed=4)
-    tab.loc[tab.index[:3], "stroke_rate_spm"] = 34.0  # athlete A00: two rate bins
+    spec = _small_spec()
+    plain = dataclasses.replace(spec, discrepancy=None)
+    tab, _ = _cohort(spec, n_athletes=2, n_strokes=6, seed=4)
+    tab.loc[tab.index[:3], "stroke_rate_spm"] = 34.0
     data = cohort_data(tab, spec)
     assert len(data.pair_rate) == 3
+    nf = len(spec.features)
     rng = np.random.default_rng(0)
-    fixed = {
-        "alpha_loc": 0.8, "alpha_scale": 0.3, "alpha_z": rng.normal(size=2),
-        "recovery_blend_loc": 0.0, "recovery_blend_scale": 1.0, "recovery_blend_u": [0.5, -1.0],
-        "thrust_scale_loc": 0.0, "thrust_scale_scale": 0.1, "thrust_scale_u": [0.02, -0.03],
-        "noise": [0.5, 0.7, 0.9, 1.1], "discrepancy": [0.2, 0.4, 0.6, 0.8],
-        "discrepancy_z": rng.normal(size=(2, 4)),
-    }  # fmt: skip
+    fixed = {f"{k}_z": rng.normal(size=2) for k in PARAMS} | {
+        "discrepancy_scale": np.linspace(0.5, 1.5, nf),
+        "discrepancy_z": rng.normal(size=(2, nf)),
+        "discrepancy_cohort_z": rng.normal(size=nf),
+    }
     fixed = {k: jnp.asarray(v, dtype=float) for k, v in fixed.items()}
 
     def mu(s):
         model = substitute(seed(rowing_model, 0), data=fixed)
         return np.asarray(trace(model).get_trace(data, s)["mu_pair"]["value"])
 
+    level = np.asarray(data.feature_level)
     delta = (
-        np.asarray(fixed["discrepancy_z"])
-        * np.asarray(fixed["discrepancy"])
-        * np.asarray(fixed["noise"])
-        * data.feature_scale
-    )
-    np.testing.assert_allclose(mu(spec) - mu(base), delta[data.pair_athlete], rtol=1e-10)
-
-    fit = fit_table(tab, spec, chains=2, draws=30, warmup=30, seed=0, progress=False)
-    post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
-    assert post["discrepancy"].dims == ("chain", "draw", "feature")
-    assert post["discrepancy_z"].dims == ("chain", "draw", "athlete", "feature")
-    assert prior["discrepancy"].dims == ("chain", "draw", "feature")
-    # ρ's sampler coordinate (σ₀ softplus(w), as α's spread), kept with its prior
+        level * np.asarray(spec.discrepancy.athlete) * np.asarray(fixed["discrepancy_scale"])
+    ) * np.asarray(fixed["discrepancy_z"])
+    cohort = level * np.asarray(spec.discrepancy.cohort) * np.asarray(fixed["discrepancy_cohort_z"])
     np.testing.assert_allclose(
-        post["discrepancy"].values, 0.05 * np.logaddexp(0.0, post["discrepancy_w"].values)
+        mu(spec) - mu(plain), delta[data.pair_athlete] + cohort, rtol=1e-9, atol=1e-12
     )
-    assert prior["discrepancy_w"].dims == ("chain", "draw", "feature")
-    assert np.all(post["discrepancy"].values > 0)
-    rows = fit.summary[fit.summary.parameter == "discrepancy"]
-    assert list(rows.element) == list(spec.features) and rows.prior_sd.gt(0).all()
-    assert fit.tree["posterior_predictive"]["obs"].shape == (2, 30, data.n_strokes, 4)
+
+
+def test_fit_records_the_offsets_scale_and_the_cohort_offset(recovery):
+    _, _, _, fit = recovery
+    post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
+    for name in ("discrepancy_scale", "discrepancy_cohort_z"):
+        assert post[name].dims == prior[name].dims == ("chain", "draw", "feature")
+    assert "discrepancy_z" not in post  # integrated out, not sampled
+    ident = fit.tree["identifiability"].to_dataset()
+    assert set(np.unique(ident["verdict"].values)) <= {"identified", "weak", "prior", "fragile"}
+    assert set(ident["parameter"].values) == set(PARAMS)

@@ -13,6 +13,7 @@ from numpyro.handlers import seed, trace
 
 from rowbayes._errors import InputError
 from rowbayes.infer import (
+    ERROR_BUDGET,
     cohort_data,
     load_model_spec,
     parse_model_spec,
@@ -29,6 +30,16 @@ def test_shipped_configs_load(path):
     assert spec.inferred and spec.features
     spec.base_params()
     assert parse_model_spec(tomllib.loads(path.read_text()), str(path)) == spec
+
+
+@pytest.mark.parametrize("path", MODELS, ids=lambda p: p.name)
+def test_shipped_configs_carry_the_measured_budget_and_beta_per_athlete(path):
+    spec = load_model_spec(path)
+    assert spec.likelihood == "normal" and spec.discrepancy is not None
+    for i, f in enumerate(spec.features):
+        assert (spec.discrepancy.athlete[i], spec.discrepancy.cohort[i]) == ERROR_BUDGET[f], f
+    level = {p.name: p.level for p in spec.parameters}
+    assert level["alpha"] == level["beta"] == level["drive_fraction"] == "athlete"
 
 
 def test_the_three_required_configs_exist():
@@ -271,9 +282,9 @@ def test_discrepancy_is_optional_and_round_trips():
     d = _base()
     spec = parse_model_spec(d)
     budget = spec.as_dict()["likelihood"]["discrepancy"]
-    assert budget["athlete"]["check_area"] == d["likelihood"]["discrepancy"]["athlete"][
-        "check_area"
-    ]
+    assert (
+        budget["athlete"]["check_area"] == d["likelihood"]["discrepancy"]["athlete"]["check_area"]
+    )
     del d["likelihood"]["discrepancy"]["cohort"]["check_area"]  # left out: no offset
     spec = parse_model_spec(d)
     assert spec.discrepancy.cohort[spec.features.index("check_area")] == 0.0

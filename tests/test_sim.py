@@ -1,6 +1,7 @@
 """Simulator: reference problems, convergence orders, steady state, gradients, presets."""
 
 import dataclasses
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -399,6 +400,47 @@ def test_kinematics_basis_gives_the_same_strokes(model, method, norm):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-12 * max(np.max(np.abs(x)), 1e-300))
         for field in ("E_in", "W_dist", "x"):
             np.testing.assert_allclose(getattr(b, field), getattr(a, field), rtol=1e-12)
+
+
+def test_kinematics_basis_carries_the_drive_fraction_to_second_order():
+    """With the drive fraction's Taylor terms, the basis gives the stroke at a drive fraction
+    up to 0.04 from its centre: speed, pitch and the hull's acceleration within 0.1 % of their
+    range of a direct solve (measured 0.08 %), less nearer the centre, and at the centre
+    itself the direct solve; the fit's features within 0.05 %."""
+    from rowbayes.infer import features_at, load_model_spec
+
+    base = preset("seed", recovery_shape="blend", F_peak=3200.0, beta_a=2.6, beta_b=3.2)
+    basis = kinematics_basis(base, n_drive=16, n_recovery=16, drive_derivative=True)
+    errors = {}
+    for e in (0.0, 0.02, -0.04, 0.04):
+        q = replace(base, drive_fraction=base.drive_fraction + e, recovery_blend=0.7, alpha=3.0)
+        a = steady_state(q, n_drive=16, n_recovery=16)
+        b = steady_state(q, n_drive=16, n_recovery=16, kinematics=basis.at(q))
+        err = 0.0
+        for field in ("v", "theta", "a"):
+            x, y = np.asarray(getattr(a, field)), np.asarray(getattr(b, field))
+            err = max(err, float(np.max(np.abs(y - x)) / np.ptp(x)))
+        errors[e] = err
+    assert errors[0.0] < 1e-10
+    assert max(errors.values()) < 1e-3, errors
+    assert errors[0.02] < errors[0.04] / 2, errors
+    # the features a fit compares, through the same basis
+    spec = load_model_spec(Path(__file__).parents[1] / "models" / "seed_hull_imu.toml")
+    q = replace(base, drive_fraction=base.drive_fraction - 0.04, stroke_rate_spm=30.0)
+    direct = np.asarray(features_at(q, spec))
+    via = np.asarray(
+        features_at(
+            q,
+            spec,
+            kinematics_basis(
+                replace(q, drive_fraction=base.drive_fraction),
+                n_drive=16,
+                n_recovery=16,
+                drive_derivative=True,
+            ),
+        )
+    )
+    np.testing.assert_allclose(via, direct, rtol=5e-4)
 
 
 def test_kinematics_basis_batches_and_checks_its_grid():

@@ -191,6 +191,10 @@ def _outlier_cells(obs, stroke_athlete, stroke_pair, pair_athlete) -> np.ndarray
     return out
 
 
+#: Range of the drive fractions [-] about which pairs' kinematics bases are built.
+DRIVE_FRACTION_CENTRES = (0.33, 0.62)
+
+
 def _pair_drive_fraction(table, stroke_pair, n_pairs: int):
     """Each pair's mean measured drive fraction [pair], or None without any. A pair none of
     whose strokes has one takes the cohort's median."""
@@ -204,7 +208,10 @@ def _pair_drive_fraction(table, stroke_pair, n_pairs: int):
     counts = np.bincount(stroke_pair, np.isfinite(df), minlength=n_pairs)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = sums / counts
-    return np.where(counts > 0, out, np.nanmedian(df))
+    out = np.where(counts > 0, out, np.nanmedian(df))
+    # The basis is exact only near its centre; a pair's mean reading far outside rowing's
+    # drive fractions (a noisy or biased pipeline) must not put it where the stroke fails.
+    return np.clip(out, *DRIVE_FRACTION_CENTRES)
 
 
 #: Natural value from its transformed value, and back, per config transform.
@@ -413,7 +420,7 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     mu_pair = _pair_features(pair_values, jnp.asarray(data.pair_rate), basis, spec)
     tau = _noise(data, spec)
     if spec.discrepancy is not None:
-        mu_pair = mu_pair + _cohort_offset(data, spec)
+        mu_pair = mu_pair + _cohort_offset(data, spec)[None, :]
     # Materialise the pair predictions: without the barrier XLA fuses the features' last
     # operations into the per-stroke likelihood and recomputes them for every stroke.
     mu_pair = jax.lax.optimization_barrier(mu_pair)
@@ -456,8 +463,8 @@ def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
     covariance σ² I + s² 1 1ᵀ: log p = −½ [(Σr² − k (Σr)²) / σ² + (n − 1) log σ²
     + log(σ² + n s²) + n log 2π] with k = s² / (σ² + n s²), and E[δ] = k Σr.
     """
-    sigma2 = _noise_sd(data, tau) ** 2
-    s2 = _offset_sd(data, spec) ** 2  # samples the offsets' scale factors
+    sigma2 = _noise_sd(data, tau)[None, :] ** 2
+    s2 = _offset_sd(data, spec)[None, :] ** 2  # samples the offsets' scale factors
     mask = jnp.asarray(data.mask)
     r = jnp.where(mask, jnp.asarray(obs) - mu_pair[jnp.asarray(data.stroke_pair)], 0.0)
     seg = partial(
@@ -517,7 +524,7 @@ def _athlete_offset(data: CohortData, spec: ModelSpec):
         numpyro.plate("feature", len(data.features), dim=-1),
     ):
         z = numpyro.sample("discrepancy_z", dist.Normal(0.0, 1.0))
-    return z * sd
+    return z * sd[None, :]
 
 
 @dataclass(frozen=True)

@@ -40,14 +40,14 @@ VERDICTS = ("identified", "weak", "prior", "fragile")
 #: (sensor position and mounting, drag, force curve, crew mass) and cohort-wide (integrator,
 #: pipeline conventions). The shipped configs' ``[likelihood.discrepancy]`` use these values.
 ERROR_BUDGET = {
-    "recovery_pitch_rate_rms": (0.018, 0.015),
-    "recovery_pitch_rms": (0.009, 0.01),
+    "recovery_pitch_rate_rms": (0.018, 0.008),
+    "recovery_pitch_rms": (0.009, 0.005),
     "recovery_pitch_p2p": (0.02, 0.015),
     "check_area": (0.12, 0.06),
-    "recovery_speed_loss": (0.065, 0.03),
+    "recovery_speed_loss": (0.08, 0.03),
     "acc_rms": (0.06, 0.03),
     "jerk_rms": (0.05, 0.05),
-    "drive_fraction": (0.03, 0.02),
+    "drive_fraction": (0.03, 0.015),
     "gps_speed": (0.02, 0.01),
 }
 
@@ -64,7 +64,10 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
     ``budget_shift`` (the largest move of the posterior mean, in posterior sds, that a bias of
     one feature causes, by a linearisation: Δu = Σ Jᵀ Λ b with Σ the athlete's posterior
     covariance, J the features' Jacobian, Λ each feature's precision for the athlete's mean
-    stroke and b the budget's bias beyond the model's own discrepancy), and ``reason``.
+    stroke and b the budget's bias beyond the model's own discrepancy), ``signal`` (the most
+    that one prior sd of the parameter moves a feature's athlete mean, in units of Λ^-1/2:
+    below about 1 the sensors cannot tell the parameter from what sessions differ by anyway)
+    and ``reason``.
     """
     post = tree["posterior"].to_dataset()
     athlete = [p for p in spec.parameters if p.level == "athlete" and p.name in post]
@@ -81,15 +84,16 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
     sd = draws.std(axis=0)
     prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in athlete])
     pop_sd = _population_sd(post, athlete)
-    shift = _budget_shift(post, data, spec, athlete, draws)
+    shift, signal, strongest = _budget_shift(post, data, spec, athlete, draws, prior_sd)
 
     rows = []
     for a, aid in enumerate(data.athlete_ids):
         for i, p in enumerate(athlete):
             ratio = sd[a, i] / prior_sd[i]
             pop = sd[a, i] / pop_sd[i] if pop_sd[i] > 0 else np.nan
-            verdict, reason = _verdict(ratio, pop, shift[a, i])
-            rows.append((p.name, aid, verdict, ratio, pop, shift[a, i], reason))
+            feature = data.features[strongest[a, i]]
+            verdict, reason = _verdict(ratio, pop, shift[a, i], signal[a, i], feature)
+            rows.append((p.name, aid, verdict, ratio, pop, shift[a, i], signal[a, i], reason))
     return pd.DataFrame(rows, columns=_COLUMNS)
 
 
@@ -100,17 +104,21 @@ _COLUMNS = [
     "sd_ratio",
     "population_ratio",
     "budget_shift",
+    "signal",
     "reason",
 ]
 
 
-def _verdict(ratio: float, pop: float, shift: float) -> tuple[str, str]:
+def _verdict(ratio: float, pop: float, shift: float, signal: float, feature: str):
     if shift > 1.0:
         return "fragile", (
             f"a feature bias within the error budget moves it {shift:.1f} posterior sd"
         )
     if ratio >= _PRIOR_RATIO:
-        return "prior", f"posterior sd {ratio:.2f} of the prior's: the strokes say little"
+        return "prior", (
+            f"posterior sd {ratio:.2f} of the prior's: one prior sd moves its most telling "
+            f"feature ({feature}) by {signal:.2f} of what sessions differ by anyway"
+        )
     if ratio >= _WEAK_RATIO:
         return "weak", f"posterior sd {ratio:.2f} of the prior's"
     if pop >= _POPULATION_RATIO:
@@ -131,9 +139,12 @@ def _population_sd(post, athlete) -> np.ndarray:
     return np.array(out)
 
 
-def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws) -> np.ndarray:
-    """[athlete, param]: max over features of |Δu| / sd for a budget-sized bias (see
-    :func:`identifiability`)."""
+def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws, prior_sd):
+    """[athlete, param] arrays: the max over features of |Δu| / sd for a budget-sized bias
+    (see :func:`identifiability`); the signal, the max over features of the change one prior
+    sd of the parameter makes in the athlete's mean feature, in units of that mean's
+    uncertainty (stroke noise over n strokes and the modelled per-athlete offset); and the
+    index of that feature."""
     level = np.asarray(data.feature_level)
     budget = np.array([np.hypot(*ERROR_BUDGET.get(f, (0.0, 0.0))) for f in data.features])
     modelled = np.zeros(len(data.features))
@@ -160,6 +171,8 @@ def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws) -> np
     basis = _basis_for(data, spec)
     jac = _jacobians(mean_u, data, spec, tuple(athlete), fixed | pooled, basis)  # [pair, f, p]
     out = np.zeros(mean_u.shape)
+    signal = np.zeros(mean_u.shape)
+    strongest = np.zeros(mean_u.shape, dtype=int)
     for a in range(data.n_athletes):
         strokes = data.stroke_athlete == a
         pairs = np.flatnonzero(data.pair_athlete == a)
@@ -172,7 +185,9 @@ def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws) -> np
         cov = np.atleast_2d(np.cov(draws[:, a, :], rowvar=False))
         du = cov @ (J.T * (prec * bias))  # [param, feature]: one feature biased at a time
         out[a] = np.max(np.abs(du), axis=1) / np.sqrt(np.diag(cov))
-    return out
+        moved = np.abs(J) * prior_sd * np.sqrt(prec)[:, None]  # [feature, param]
+        signal[a], strongest[a] = moved.max(axis=0), moved.argmax(axis=0)
+    return out, signal, strongest
 
 
 def _jacobians(mean_u, data, spec, athlete, fixed, basis) -> np.ndarray:

@@ -1,7 +1,10 @@
-"""Studies on the model rather than on data: simulation-based calibration, error budget."""
+"""Studies on the model rather than on data: simulation-based calibration, error budget,
+coverage on cohorts with known truth."""
 
 from ._budget import NUISANCES as NUISANCES
 from ._budget import simulator_budget as simulator_budget
+from ._coverage import FLAGGED as FLAGGED
+from ._coverage import truth_coverage as truth_coverage
 from ._sbc import SBCResult as SBCResult
 from ._sbc import binomial_range as binomial_range
 from ._sbc import interval_coverage as interval_coverage
