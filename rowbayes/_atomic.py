@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -23,13 +24,14 @@ __all__ = [
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
 # Temporary files being written right now; a signal handler removes them (remove_pending)
-# because an exit on a signal skips the ``finally`` of atomic_write.
+# because an exit on a signal skips the ``finally`` of atomic_write. The lock is held while a
+# temporary file is created and registered, and by remove_pending until the process exits, so
+# no temporary file is created after (or unregistered while) the cleanup runs.
 _PENDING: set[str] = set()
+_PENDING_LOCK = threading.Lock()
 
 
-def check_writable(
-    path: str | Path, force: bool, suffixes: Iterable[str] | None = None
-) -> Path:
+def check_writable(path: str | Path, force: bool, suffixes: Iterable[str] | None = None) -> Path:
     """Fail early (before any work) unless a new regular file can be written at ``path``.
 
     Refused: an existing path without ``force``; an existing path that is not a regular file
@@ -37,14 +39,6 @@ def check_writable(
     without one of ``suffixes``; a missing or unwritable folder.
     """
     path = Path(path)
-    if suffixes is not None:
-        suffixes = tuple(suffixes)
-        if path.suffix.lower() not in suffixes:
-            raise InputError(
-                f"unknown output format '{path.suffix}'",
-                path=path,
-                fix=f"use a {' or '.join(suffixes)} file name",
-            )
     if os.path.lexists(path):
         try:
             mode = os.stat(path).st_mode
@@ -63,6 +57,14 @@ def check_writable(
             )
         if not force:
             raise InputError("output exists", path=path, fix="pass --force to overwrite it")
+    if suffixes is not None:
+        suffixes = tuple(suffixes)
+        if path.suffix.lower() not in suffixes:
+            raise InputError(
+                f"unknown output format '{path.suffix}'",
+                path=path,
+                fix=f"use a {' or '.join(suffixes)} file name",
+            )
     check_folder(path.parent)
     return path
 
@@ -75,9 +77,7 @@ def check_folder(folder: str | Path) -> Path:
     if not folder.is_dir():
         raise InputError("is not a folder", path=folder, fix="give a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(
-            "output folder is not writable", path=folder, fix="choose another folder"
-        )
+        raise InputError("output folder is not writable", path=folder, fix="choose another folder")
     return folder
 
 
@@ -87,13 +87,16 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], force: bool = 
     A crash, an error or a signal handled by the CLI leaves no partial ``path`` behind.
     """
     path = check_writable(path, force)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:  # e.g. a read-only folder or file system, a full disk
-        raise InputError(
-            f"cannot write there ({exc.strerror or exc})", path=path, fix="choose another folder"
-        ) from None
-    _PENDING.add(tmp)
+    with _PENDING_LOCK:
+        try:
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        except OSError as exc:  # e.g. a read-only folder or file system, a full disk
+            raise InputError(
+                f"cannot write there ({exc.strerror or exc})",
+                path=path,
+                fix="choose another folder",
+            ) from None
+        _PENDING.add(tmp)
     os.close(fd)
     try:
         try:
@@ -110,14 +113,17 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], force: bool = 
                 fix="check the free space and permissions there",
             ) from None
     finally:
-        _PENDING.discard(tmp)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        with _PENDING_LOCK:
+            _PENDING.discard(tmp)
+            if os.path.exists(tmp):
+                os.unlink(tmp)
     return path
 
 
 def remove_pending() -> None:
-    """Delete the temporary files of writes in progress (for a signal handler)."""
+    """Delete the temporary files of writes in progress, for a signal handler that then ends
+    the process: the lock stays held, so any later :func:`atomic_write` waits for the exit."""
+    _PENDING_LOCK.acquire()
     for tmp in list(_PENDING):
         try:
             os.unlink(tmp)

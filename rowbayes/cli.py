@@ -27,6 +27,7 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 #: ``simulate`` refuses to produce more rows than this without ``--max-rows``.
 MAX_ROWS = 4_000_000
 MIN_STEPS = 4  # fewest RK4 steps / phase-grid points per stroke phase
+MAX_STEPS = 10_000  # most: far finer than any use, and a bound on memory and time
 
 
 def _configure_jax(host_devices: int | None = None) -> None:
@@ -213,8 +214,13 @@ def _output_folder(raw: str) -> Path:
     from ._atomic import check_folder
 
     out = Path(raw)
-    if out.exists() and not out.is_dir():
-        raise InputError("--out is a file, not a folder", path=out, fix="give a folder name")
+    if os.path.lexists(out) and not out.is_dir():
+        kind = "a file" if out.is_file() else "not a regular file"
+        raise InputError(
+            f"--out is {kind}, not a folder; it is never replaced",
+            path=out,
+            fix="give a folder name",
+        )
     parent = out
     while not parent.exists():
         parent = parent.parent
@@ -513,6 +519,15 @@ def _cmd_fit(args) -> int:
     out = check_writable(args.out, args.force, (".nc",))
     spec = load_model_spec(args.model)
     table, source = _fit_inputs(args.inputs, out, ["stroke_rate_spm", *spec.features])
+    if args.holdout_every:
+        from .infer import cohort_data
+
+        n = cohort_data(table, spec).n_strokes  # the strokes the fit would use
+        if args.holdout_every > n:
+            raise InputError(
+                f"--holdout-every {args.holdout_every} holds out no stroke of {n}",
+                fix=f"use a K between 2 and {n}, or leave --holdout-every out",
+            )
     fit = fit_table(
         table,
         spec,
@@ -544,7 +559,7 @@ def _cmd_fit(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-def _int_at_least(low: int):
+def _int_at_least(low: int, high: int | None = None):
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -552,6 +567,8 @@ def _int_at_least(low: int):
             raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
         if value < low:
             raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{value:,} is above {high:,}")
         return value
 
     return parse
@@ -628,13 +645,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--n-drive",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=64,
         help="steady state: RK4 steps on the drive",
     )
     s.add_argument(
         "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=64,
         help="steady state: RK4 steps on the recovery",
     )
@@ -696,13 +713,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     a.add_argument(
         "--n-drive",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=32,
         help="phase-grid points on the drive",
     )
     a.add_argument(
         "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=32,
         help="phase-grid points on the recovery",
     )
@@ -787,8 +804,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (the testable entry point)."""
-    args = _parser().parse_args(argv)
+    # the signals first, before the options are parsed: only the interpreter's start-up and
+    # this module's import come before a clean exit on an interrupt
     with _exit_on_signals():
+        args = _parser().parse_args(argv)
         _configure_jax()
         try:
             return args.func(args)

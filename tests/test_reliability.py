@@ -197,6 +197,18 @@ def test_holdout_every_one_is_refused(tmp_path, capsys):
     assert "every stroke" in capsys.readouterr().err
 
 
+def test_holdout_beyond_the_strokes_is_refused_in_the_cli_terms(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "features.csv"
+    pd.read_csv(FEATURES).head(30).to_csv(path, index=False)
+    monkeypatch.setattr("rowbayes.infer.fit_table", never_called)
+    out = tmp_path / "p.nc"
+    args = ["fit", str(path), "--model", str(MODEL), "--out", str(out), "--holdout-every"]
+    assert main([*args, "31"]) == 2
+    err = one_error_line(capsys.readouterr().err, "--holdout-every 31 holds out no stroke of 30")
+    assert "holdout_every" not in err  # the option's name, not the library argument's
+    assert not out.exists()
+
+
 def test_holdout_that_holds_out_nothing_is_refused_before_the_fit(monkeypatch):
     from rowbayes.infer import fit_table, load_model_spec
 
@@ -282,6 +294,41 @@ def test_read_only_folder_is_refused_before_the_work(tmp_path, capsys, monkeypat
         ro.chmod(0o755)
 
 
+@pytest.mark.parametrize("make", [_fifo, _dangling, _device])
+@pytest.mark.parametrize("command", ["figures", "demo"])
+def test_folder_output_that_is_not_a_folder_is_never_replaced(tmp_path, capsys, make, command):
+    out = tmp_path / "figs"
+    make(out)
+    before = os.lstat(out)
+    assert main([command, "--out", str(out), "--force"]) == 2
+    one_error_line(capsys.readouterr().err, str(out), "not a regular file, not a folder")
+    after = os.lstat(out)
+    assert stat.S_IFMT(after.st_mode) == stat.S_IFMT(before.st_mode)
+    assert after.st_ino == before.st_ino
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]
+
+
+def test_unwritable_folder_is_refused_before_the_work_as_any_user(tmp_path, capsys, monkeypatch):
+    # root may write into a read-only folder: make the permission check say no instead
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    access = os.access
+    monkeypatch.setattr(os, "access", lambda p, m, **k: Path(p) != ro and access(p, m, **k))
+    for name in ("rowbayes.infer.fit_table", "rowbayes.pipeline.analyze_file",
+                 "rowbayes.report.make_figures"):  # fmt: skip
+        monkeypatch.setattr(name, never_called)
+    for args in (
+        ["fit", str(FEATURES), "--model", str(MODEL), "--out", str(ro / "p.nc")],
+        ["analyze", str(SESSION), "--out", str(ro / "f.csv")],
+        ["simulate", "--duration", "1", "--out", str(ro / "r.csv")],
+        ["figures", "--out", str(ro / "figs")],
+        ["demo", "--out", str(ro / "demo")],
+    ):
+        assert main(args) == 2
+        one_error_line(capsys.readouterr().err, str(ro), "not writable", "choose another folder")
+    assert list(ro.iterdir()) == []
+
+
 @pytest.mark.parametrize("command", ["figures", "demo"])
 def test_folder_output_that_is_a_file_is_refused(tmp_path, capsys, command):
     out = tmp_path / "x.txt"
@@ -321,6 +368,8 @@ def test_simulate_refuses_a_huge_run_and_names_the_limit(tmp_path, capsys):
         (["analyze", str(SESSION), "--out", "{tmp}/f.xlsx"], "'.xlsx'"),
         (["analyze", str(SESSION), "--out", "{tmp}/no/f.csv"], "folder"),
         (["simulate", "--duration", "1e4", "--out", "{tmp}/run.txt"], "'.txt'"),
+        (["fit", str(FEATURES), "--model", str(MODEL), "--out", "{tmp}", "--force"], "a folder"),
+        (["analyze", str(SESSION), "--out", "{tmp}", "--force"], "a folder"),
     ],
 )
 def test_output_checked_before_the_work(tmp_path, capsys, monkeypatch, args, needle):
@@ -402,6 +451,8 @@ def test_set_with_text_names_the_parameter(tmp_path, capsys):
         ["analyze", str(SESSION), "--n-drive", "0"],
         ["analyze", str(SESSION), "--n-recovery", "-5"],
         ["simulate", "--steady", "--n-drive", "0"],
+        ["simulate", "--steady", "--n-recovery", "100000"],
+        ["analyze", str(SESSION), "--n-drive", "100000"],
         ["analyze", str(SESSION), "--athlete", ""],
         ["analyze", str(SESSION), "--athlete", "a\nb"],
         ["analyze", str(SESSION), "--columns", "t"],
@@ -558,11 +609,107 @@ def test_signal_during_a_write_leaves_nothing(tmp_path, sig, status):
 
 
 # ------------------------------------------------------------------------------------------
-# 7, 8 and 9 under load: the concurrent error case and random interrupts, many times.
-# A failure seen in 1 of 15 runs goes unseen in 60 runs with probability (14/15)^60 = 1.6 %,
-# in 40 runs with (14/15)^40 = 6 % (the interrupt failures were seen in 2 of 20: 1.5 %).
+# 7. the console entry ends without the interpreter's teardown (where native pools aborted)
 
-N_ERRORS, N_INTERRUPTS, AT_ONCE = 60, 40, 4
+TEARDOWN = """
+import atexit, sys
+atexit.register(lambda: print("teardown ran"))
+sys.argv = ["rowbayes", "simulate", "--duration", "x", "--out", "x.csv"]
+from rowbayes.cli import run
+run()
+"""
+
+
+def test_the_console_entry_skips_the_interpreter_teardown(tmp_path):
+    res = subprocess.run(
+        [sys.executable, "-c", TEARDOWN], capture_output=True, text=True, cwd=tmp_path, timeout=60
+    )
+    assert res.returncode == 2, res.stderr
+    assert "teardown ran" not in res.stdout  # atexit and C++ static destructors are skipped
+    assert "invalid float value: 'x'" in res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------
+# 8. an interrupt before the command's own work (while it parses its options) is clean too
+
+EARLY_INTERRUPT = """
+import os, signal, sys, time
+from rowbayes import cli
+
+parser = cli._parser
+
+def interrupted_parser():
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(5)
+    return parser()
+
+cli._parser = interrupted_parser
+sys.argv = ["rowbayes", "simulate", "--duration", "1", "--out", sys.argv[1]]
+cli.run()
+"""
+
+
+def test_interrupt_while_parsing_the_options_is_clean(tmp_path):
+    out = tmp_path / "run.csv"
+    res = subprocess.run(
+        [sys.executable, "-c", EARLY_INTERRUPT, str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 130, res.stderr
+    assert res.stderr.strip().splitlines() == ["rowbayes: interrupted by SIGINT; stopped"]
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------
+# 9. once the signal's cleanup has started, no write can create a new temporary file
+
+CLEANUP_RACE = """
+import sys, threading, time
+from pathlib import Path
+from rowbayes import _atomic
+
+folder = Path(sys.argv[1])
+_atomic.remove_pending()  # what the signal watcher does before it ends the process
+writer = threading.Thread(
+    target=_atomic.atomic_write, args=(folder / "late.csv", lambda p: p.write_text("x")),
+    daemon=True,
+)
+writer.start()
+time.sleep(1.0)
+print(sorted(p.name for p in folder.iterdir()))
+"""
+
+
+def test_no_temporary_file_is_created_after_the_cleanup(tmp_path):
+    res = subprocess.run(
+        [sys.executable, "-c", CLEANUP_RACE, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"  # the late write waits for the exit, creating nothing
+
+
+# ------------------------------------------------------------------------------------------
+# 7, 8 and 9 under load: the concurrent error case and random interrupts, many times, in
+# fresh processes started as the console script is (4 at a time, as in the sweep).
+# A failure that happens in 1 run of 15 goes unseen in N runs with probability (14/15)^N:
+# N = 30 (the default, about a minute on 2 cores) misses it with 12.6 % per case and both
+# cases' 60 runs together with 1.6 %; ROWBAYES_STRESS_RUNS=60 misses it with 1.6 % per case.
+# The interrupts land at random moments from the start of the command's own code (the
+# interpreter's start-up before it is Python's, not ours) through its imports and reading.
+
+N_RUNS = int(os.environ.get("ROWBAYES_STRESS_RUNS", "30"))
+AT_ONCE = 4
+# the console script with a line on stdout once rowbayes' entry is about to run
+ENTRY_STARTED = (
+    "import sys; sys.argv[0] = 'rowbayes'; from rowbayes.cli import run; "
+    "print('started', flush=True); run()"
+)
 
 
 @pytest.mark.slow
@@ -570,7 +717,7 @@ def test_concurrent_errors_and_interrupts_exit_cleanly(tmp_path):
     short = tmp_path / "short.csv"  # 9.99 s: read, then refused as too short
     short.write_text("".join(SESSION.read_text().splitlines(keepends=True)[:1001]))
     rng = random.Random(18)
-    delays = [rng.uniform(0.3, 2.5) for _ in range(N_INTERRUPTS)]
+    delays = [rng.uniform(0.02, 2.0) for _ in range(N_RUNS)]
 
     def error_case(i):
         res = rowbayes("analyze", short, "--out", tmp_path / f"e{i}.csv", timeout=120)
@@ -578,21 +725,22 @@ def test_concurrent_errors_and_interrupts_exit_cleanly(tmp_path):
 
     def interrupt_case(i):
         proc = subprocess.Popen(
-            [sys.executable, "-c", ENTRY, "analyze", str(SESSION), "--out",
+            [sys.executable, "-c", ENTRY_STARTED, "analyze", str(SESSION), "--out",
              str(tmp_path / f"i{i}.csv")],  # fmt: skip
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
+        started = proc.stdout.readline().strip()
         time.sleep(delays[i])
-        assert proc.poll() is None, "finished before the interrupt: make the delays shorter"
+        finished_first = proc.poll() is not None
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
+        if started != "started" or finished_first:
+            return ("not interrupted", proc.returncode, err)
         return ("interrupt", proc.returncode, err)
 
-    jobs = [(error_case, i) for i in range(N_ERRORS)] + [
-        (interrupt_case, i) for i in range(N_INTERRUPTS)
-    ]
+    jobs = [(error_case, i) for i in range(N_RUNS)] + [(interrupt_case, i) for i in range(N_RUNS)]
     rng.shuffle(jobs)
     with ThreadPoolExecutor(AT_ONCE) as pool:
         results = list(pool.map(lambda job: job[0](job[1]), jobs))
@@ -602,8 +750,8 @@ def test_concurrent_errors_and_interrupts_exit_cleanly(tmp_path):
         if kind == "error":
             ok = rc == 2 and len(lines) == 1 and "is only 9.99 s long" in lines[0]
         else:
-            ok = rc == 130 and lines[-1:] == ["rowbayes: interrupted by SIGINT; stopped"]
-            ok &= not any("Traceback" in ln or "Exception ignored" in ln for ln in lines)
+            ok = kind == "interrupt" and rc == 130
+            ok &= lines == ["rowbayes: interrupted by SIGINT; stopped"]
         if not ok:
             bad.append((kind, rc, err[-300:]))
     assert not bad, f"{len(bad)} of {len(results)} runs did not exit cleanly: {bad[:3]}"
