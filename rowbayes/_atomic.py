@@ -44,7 +44,7 @@ def check_writable(path: str | Path, force: bool, suffixes: Iterable[str] | None
             mode = os.stat(path).st_mode
         except OSError:  # a dangling or looping symbolic link
             raise InputError(
-                "output is a broken symbolic link",
+                "output is a broken symbolic link; it is never replaced",
                 path=path,
                 fix="remove it or choose another name",
             ) from None

@@ -203,6 +203,7 @@ def _cmd_figures(args) -> int:
                 path=out,
                 fix="pass --force to overwrite them",
             )
+    _check_outputs_in(out, [n for n, _ in FIGURES.values()], args.force)
     for path in make_figures(out, args.preset):
         print(path)
     return 0
@@ -228,6 +229,36 @@ def _output_folder(raw: str) -> Path:
     return out
 
 
+def _check_outputs_in(out: Path, files, force: bool, folders=()) -> None:
+    """Before the work of a command that writes a folder of files: each of ``files`` (paths
+    in ``out``) must be new or, with ``force``, a regular file; each of ``folders`` new or
+    a folder."""
+    from ._atomic import check_writable
+
+    for sub in folders:
+        p = out / sub
+        if os.path.lexists(p) and not p.is_dir():
+            raise InputError(
+                "exists and is not a folder; it is never replaced",
+                path=p,
+                fix="remove it, or choose another --out",
+            )
+    for name in files:
+        if os.path.lexists(out / name):
+            check_writable(out / name, force)
+
+
+# what `demo` writes in its --out folder
+_DEMO_FILES = (
+    "steady_state_summary.csv",
+    "synthetic_session_mock_real.csv",
+    "features.csv",
+    "demo_cohort_features.csv",
+    "demo_cohort_posterior.nc",
+)
+_DEMO_FIGURES = ("figures/seed", "figures/8plus")
+
+
 def _demo_inputs() -> list[Path]:
     """The sample files shipped in data/ (see data/make_samples.py)."""
     data = Path(__file__).resolve().parents[1] / "data"
@@ -247,7 +278,7 @@ def _cmd_demo(args) -> int:
     import pandas as pd
 
     from ._atomic import write_table
-    from .report import make_figures
+    from .report import FIGURES, make_figures
     from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
 
     out = _output_folder(args.out)
@@ -257,6 +288,8 @@ def _cmd_demo(args) -> int:
             path=out,
             fix="pass --force to overwrite, or choose another --out",
         )
+    figures = [f"{d}/{n}" for d in _DEMO_FIGURES for n, _ in FIGURES.values()]
+    _check_outputs_in(out, [*_DEMO_FILES, *figures], args.force, ("figures", *_DEMO_FIGURES))
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in ("seed", "8+"):

@@ -308,6 +308,32 @@ def test_folder_output_that_is_not_a_folder_is_never_replaced(tmp_path, capsys, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]
 
 
+@pytest.mark.parametrize(
+    "command, inside, make",
+    [
+        ("figures", "fig3_kd_rate_sweep.png", _fifo),
+        ("demo", "features.csv", _fifo),
+        ("demo", "demo_cohort_posterior.nc", _dangling),
+        ("demo", "figures/8plus/fig1_baseline_speed_profile.png", _folder),
+        ("demo", "figures", lambda p: p.write_text("precious")),
+    ],
+)
+def test_files_in_a_folder_output_are_checked_before_the_work(
+    tmp_path, capsys, monkeypatch, command, inside, make
+):
+    from rowbayes.report import FIGURES
+
+    assert "fig3_kd_rate_sweep.png" in [n for n, _ in FIGURES.values()]
+    out = tmp_path / "out"
+    (out / inside).parent.mkdir(parents=True, exist_ok=True)
+    make(out / inside)
+    before = os.lstat(out / inside)
+    monkeypatch.setattr("rowbayes.report.make_figures", never_called)
+    assert main([command, "--out", str(out), "--force"]) == 2
+    one_error_line(capsys.readouterr().err, str(out / inside), "never replaced")
+    assert os.lstat(out / inside).st_ino == before.st_ino
+
+
 def test_unwritable_folder_is_refused_before_the_work_as_any_user(tmp_path, capsys, monkeypatch):
     # root may write into a read-only folder: make the permission check say no instead
     ro = tmp_path / "ro"
