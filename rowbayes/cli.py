@@ -505,6 +505,10 @@ def _fit_inputs(paths: list[str], out: Path, columns):
                 if f.suffix.lower() == ".csv":
                     try:
                         table = pd.read_csv(f, dtype=text_ids)
+                        # the ids exactly as written: an athlete "NA" or "null" is not missing
+                        ids = [c for c in text_ids if c in table.columns]
+                        raw = pd.read_csv(f, usecols=ids, dtype=str, keep_default_na=False)
+                        table[ids] = raw[ids].to_numpy()
                     except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
                         raise InputError(f"not a readable features table ({exc})", path=f) from None
                 else:

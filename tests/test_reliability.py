@@ -112,14 +112,14 @@ def test_athlete_ids_are_read_as_text(tmp_path):
     from rowbayes.infer import cohort_data, load_model_spec
 
     table = pd.read_csv(FEATURES).head(60).copy()
-    table["athlete_id"] = ["01"] * 20 + ["1"] * 20 + ["007"] * 20
+    table["athlete_id"] = ["01"] * 15 + ["1"] * 15 + ["007"] * 15 + ["NA"] * 15
     for name, write in (("t.csv", table.to_csv), ("t.parquet", table.to_parquet)):
         path = tmp_path / name
         write(path, index=False)
         spec = load_model_spec(MODEL)
         got, _ = _fit_inputs([str(path)], tmp_path / "post.nc", spec.features)
-        assert sorted(set(got["athlete_id"])) == ["007", "01", "1"]
-        assert cohort_data(got, spec).athlete_ids == ("007", "01", "1")
+        assert sorted(set(got["athlete_id"])) == ["007", "01", "1", "NA"]  # "NA": initials
+        assert cohort_data(got, spec).athlete_ids == ("007", "01", "1", "NA")
 
 
 # ------------------------------------------------------------------------------------------
@@ -724,8 +724,10 @@ def test_no_temporary_file_is_created_after_the_cleanup(tmp_path):
 # 7, 8 and 9 under load: the concurrent error case and random interrupts, many times, in
 # fresh processes started as the console script is (4 at a time, as in the sweep).
 # A failure that happens in 1 run of 15 goes unseen in N runs with probability (14/15)^N:
-# N = 30 (the default, about a minute on 2 cores) misses it with 12.6 % per case and both
-# cases' 60 runs together with 1.6 %; ROWBAYES_STRESS_RUNS=60 misses it with 1.6 % per case.
+# N = 30 runs of each case (the default) miss it with 12.6 % for one case and with 1.6 % when
+# it can happen in all 60 runs; ROWBAYES_STRESS_RUNS=60 misses it with 1.6 % per case. Cost:
+# about 2.3 CPU-seconds per run (the imports of JAX and SciPy), so about 70 s on 2 free cores;
+# `pytest -m "not slow"` leaves it out.
 # The interrupts land at random moments from the start of the command's own code (the
 # interpreter's start-up before it is Python's, not ours) through its imports and reading.
 
