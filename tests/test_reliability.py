@@ -429,6 +429,18 @@ def test_hints_name_the_cli_options(tmp_path, capsys):
     assert not (tmp_path / "o.csv").exists()
 
 
+def test_reader_options_are_the_readers_keywords():
+    import inspect
+
+    from rowbayes import io
+
+    readers = {"imu-csv": io.read_imu, "parquet": io.read_imu, "quiske": io.read_quiske,
+               "speedcoach": io.read_speedcoach, "fit": io.read_fit_strokes}  # fmt: skip
+    for fmt, reader in readers.items():
+        takes = set(inspect.signature(reader).parameters) - {"path", "format"}
+        assert set(io.READER_OPTIONS[fmt]) == takes, fmt
+
+
 def test_analyze_passes_its_options_to_the_readers(tmp_path, capsys):
     df = pd.read_csv(SESSION)
     odd = pd.DataFrame(
