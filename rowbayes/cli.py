@@ -27,6 +27,7 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 #: ``simulate`` refuses to produce more rows than this without ``--max-rows``.
 MAX_ROWS = 4_000_000
 MIN_STEPS = 4  # fewest RK4 steps / phase-grid points per stroke phase
+MAX_STEPS = 10_000  # most: far finer than any use, and a bound on memory and time
 
 
 def _configure_jax(host_devices: int | None = None) -> None:
@@ -202,6 +203,7 @@ def _cmd_figures(args) -> int:
                 path=out,
                 fix="pass --force to overwrite them",
             )
+    _check_outputs_in(out, [n for n, _ in FIGURES.values()], args.force)
     for path in make_figures(out, args.preset):
         print(path)
     return 0
@@ -213,13 +215,48 @@ def _output_folder(raw: str) -> Path:
     from ._atomic import check_folder
 
     out = Path(raw)
-    if out.exists() and not out.is_dir():
-        raise InputError("--out is a file, not a folder", path=out, fix="give a folder name")
+    if os.path.lexists(out) and not out.is_dir():
+        kind = "a file" if out.is_file() else "not a regular file"
+        raise InputError(
+            f"--out is {kind}, not a folder; it is never replaced",
+            path=out,
+            fix="give a folder name",
+        )
     parent = out
     while not parent.exists():
         parent = parent.parent
     check_folder(parent)
     return out
+
+
+def _check_outputs_in(out: Path, files, force: bool, folders=()) -> None:
+    """Before the work of a command that writes a folder of files: each of ``files`` (paths
+    in ``out``) must be new or, with ``force``, a regular file; each of ``folders`` new or
+    a folder."""
+    from ._atomic import check_writable
+
+    for sub in folders:
+        p = out / sub
+        if os.path.lexists(p) and not p.is_dir():
+            raise InputError(
+                "exists and is not a folder; it is never replaced",
+                path=p,
+                fix="remove it, or choose another --out",
+            )
+    for name in files:
+        if os.path.lexists(out / name):
+            check_writable(out / name, force)
+
+
+# what `demo` writes in its --out folder
+_DEMO_FILES = (
+    "steady_state_summary.csv",
+    "synthetic_session_mock_real.csv",
+    "features.csv",
+    "demo_cohort_features.csv",
+    "demo_cohort_posterior.nc",
+)
+_DEMO_FIGURES = ("figures/seed", "figures/8plus")
 
 
 def _demo_inputs() -> list[Path]:
@@ -241,7 +278,7 @@ def _cmd_demo(args) -> int:
     import pandas as pd
 
     from ._atomic import write_table
-    from .report import make_figures
+    from .report import FIGURES, make_figures
     from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
 
     out = _output_folder(args.out)
@@ -251,6 +288,8 @@ def _cmd_demo(args) -> int:
             path=out,
             fix="pass --force to overwrite, or choose another --out",
         )
+    figures = [f"{d}/{n}" for d in _DEMO_FIGURES for n, _ in FIGURES.values()]
+    _check_outputs_in(out, [*_DEMO_FILES, *figures], args.force, ("figures", *_DEMO_FIGURES))
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in ("seed", "8+"):
@@ -466,6 +505,10 @@ def _fit_inputs(paths: list[str], out: Path, columns):
                 if f.suffix.lower() == ".csv":
                     try:
                         table = pd.read_csv(f, dtype=text_ids)
+                        # the ids exactly as written: an athlete "NA" or "null" is not missing
+                        ids = [c for c in text_ids if c in table.columns]
+                        raw = pd.read_csv(f, usecols=ids, dtype=str, keep_default_na=False)
+                        table[ids] = raw[ids].to_numpy()
                     except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
                         raise InputError(f"not a readable features table ({exc})", path=f) from None
                 else:
@@ -513,6 +556,15 @@ def _cmd_fit(args) -> int:
     out = check_writable(args.out, args.force, (".nc",))
     spec = load_model_spec(args.model)
     table, source = _fit_inputs(args.inputs, out, ["stroke_rate_spm", *spec.features])
+    if args.holdout_every:
+        from .infer import cohort_data
+
+        n = cohort_data(table, spec).n_strokes  # the strokes the fit would use
+        if args.holdout_every > n:
+            raise InputError(
+                f"--holdout-every {args.holdout_every} holds out no stroke of {n}",
+                fix=f"use a K between 2 and {n}, or leave --holdout-every out",
+            )
     fit = fit_table(
         table,
         spec,
@@ -544,7 +596,7 @@ def _cmd_fit(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-def _int_at_least(low: int):
+def _int_at_least(low: int, high: int | None = None):
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -552,6 +604,8 @@ def _int_at_least(low: int):
             raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
         if value < low:
             raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{value:,} is above {high:,}")
         return value
 
     return parse
@@ -628,13 +682,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--n-drive",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=64,
         help="steady state: RK4 steps on the drive",
     )
     s.add_argument(
         "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=64,
         help="steady state: RK4 steps on the recovery",
     )
@@ -696,13 +750,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     a.add_argument(
         "--n-drive",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=32,
         help="phase-grid points on the drive",
     )
     a.add_argument(
         "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
+        type=_int_at_least(MIN_STEPS, MAX_STEPS),
         default=32,
         help="phase-grid points on the recovery",
     )
@@ -787,8 +841,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (the testable entry point)."""
-    args = _parser().parse_args(argv)
+    # the signals first, before the options are parsed: only the interpreter's start-up and
+    # this module's import come before a clean exit on an interrupt
     with _exit_on_signals():
+        args = _parser().parse_args(argv)
         _configure_jax()
         try:
             return args.func(args)
