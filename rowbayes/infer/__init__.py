@@ -21,6 +21,8 @@ from ._model import features_at as features_at
 from ._model import predict_features as predict_features
 from ._model import rowing_model as rowing_model
 from ._model import to_natural as to_natural
+from ._nuts import CHAIN_AXIS as CHAIN_AXIS
+from ._nuts import nuts_chain as nuts_chain
 from ._posterior import load_datatree as load_datatree
 from ._posterior import save_datatree as save_datatree
 from ._run import METHODS as METHODS

@@ -19,8 +19,7 @@ from numpyro.infer import Predictive, init_to_median
 from numpyro.infer.util import initialize_model
 from scipy import stats
 
-from ..infer import CohortData, ModelSpec, rowing_model
-from ..infer._nuts import CHAIN_AXIS, nuts_chain
+from ..infer import CHAIN_AXIS, CohortData, ModelSpec, nuts_chain, rowing_model
 
 __all__ = ["SBCResult", "sbc", "rank_uniformity", "interval_coverage", "binomial_range"]
 
