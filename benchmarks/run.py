@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-import seed_listing  # noqa: E402  (tests/seed_listing.py: the seed's numpy code)
+import seed_listing  # noqa: E402  (tests/seed_listing.py: the seed paper's numpy code)
 
 SEED_DT = 1e-3  # [s] the seed's default RK4 step
 SEED_T_END = 2.0  # [s] seed transient length timed (it is slow; one 2 s stroke is enough)
@@ -117,14 +117,14 @@ def measure_transient(cfg: Config) -> str:
 
     compile_s = first_call(run)
     ours = time_call(run, cfg)
-    seed = _seed_multibody_2s(cfg)
+    listing = _seed_multibody_2s(cfg)
     ours_rate = ROWBAYES_T_END / ours.best
-    seed_rate = SEED_T_END / seed.best
+    listing_rate = SEED_T_END / listing.best
     return (
         f"transient multibody dt=1ms: rowbayes {_fmt(ours_rate)} sim-s/s "
         f"({ROWBAYES_T_END:g} s simulated, first call incl. JIT {compile_s:.2f} s), "
-        f"seed {_fmt(seed_rate)} sim-s/s ({SEED_T_END:g} s simulated), "
-        f"ratio={_fmt(ours_rate / seed_rate)}"
+        f"seed {_fmt(listing_rate)} sim-s/s ({SEED_T_END:g} s simulated), "
+        f"ratio={_fmt(ours_rate / listing_rate)}"
     )
 
 
@@ -161,21 +161,21 @@ def _measure_steady(cfg: Config, n: int, athletes: int) -> str:
     compile_s = first_call(run)
     ours = time_call(run, cfg)
     rel_err = _steady_reference_error(n)
-    seed = _seed_multibody_2s(cfg)  # one simulated 2 s stroke at dt = 1 ms
+    listing = _seed_multibody_2s(cfg)  # one simulated 2 s stroke at dt = 1 ms
     ours_rate = athletes / ours.best
-    seed_rate = 1.0 / seed.best
+    listing_rate = 1.0 / listing.best
     line = (
         f"steady-state strokes N={n}/phase, {athletes} athlete{'s' * (athletes != 1)}: "
         f"rowbayes {_fmt(ours_rate)} strokes/s (first call incl. JIT {compile_s:.2f} s; "
         f"seed-preset v_mean rel. err {rel_err:.1e} vs N={STEADY_REF_N}: "
         f"{'< 0.1%' if rel_err < 1e-3 else 'NOT < 0.1%'}), "
-        f"seed {_fmt(seed_rate)} strokes/s (per simulated 2 s stroke at dt=1ms; a steady "
+        f"seed {_fmt(listing_rate)} strokes/s (per simulated 2 s stroke at dt=1ms; a steady "
         f"stroke needs ~{SEED_TRANSIENT_STROKES} more from rest, not counted)"
     )
     if athletes >= 1024:
         met = "met" if ours_rate >= STEADY_TARGET else "NOT met"
         line += f"; target >= {STEADY_TARGET:.0f} strokes/s: {met}"
-    return line + f", ratio={_fmt(ours_rate / seed_rate)}"
+    return line + f", ratio={_fmt(ours_rate / listing_rate)}"
 
 
 def measure_peer_eight(cfg: Config) -> str:
@@ -239,7 +239,7 @@ def measure_pipeline(cfg: Config) -> str:
 
     import jax
     import pandas as pd
-    import seed_listing as seed
+    import seed_listing
 
     from rowbayes import sim as rs
     from rowbayes.pipeline import analyze_file
@@ -257,8 +257,8 @@ def measure_pipeline(cfg: Config) -> str:
         df, _ = analyze_file(path)
         reps = Config(cfg.min_time, max(cfg.min_repeats, 5)) if cfg.min_time >= 1.0 else cfg
         ours = time_call(lambda: analyze_file(path), reps).best
-        out = seed.process_imu_csv(str(path), fs=100.0)
-        theirs = time_call(lambda: seed.process_imu_csv(str(path), fs=100.0), reps).best
+        out = seed_listing.process_imu_csv(str(path), fs=100.0)
+        theirs = time_call(lambda: seed_listing.process_imu_csv(str(path), fs=100.0), reps).best
     return (
         f"pipeline read->features, {seconds / 3600:.3g} h at 100 Hz ({n} samples): rowbayes "
         f"{ours:.3f} s ({n / ours / 1e6:.2f} M samples/s, {len(df)} strokes; first call incl. "
@@ -274,7 +274,7 @@ def measure_cohort_fit(cfg: Config) -> str:
     often the 90% intervals cover the cohort's true parameters (features from the pipeline,
     so this measures the model's fit to real-pipeline data, not only the sampler)."""
     import pandas as pd
-    import seed_listing as seed
+    import seed_listing
 
     from rowbayes.infer import fit_table, load_model_spec
 
@@ -282,13 +282,13 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws + 200 warmup: the gate passed in 8 of 8 seeds (0-7); at 4 x 600 in 6 of 8
+    # 4 x 700 draws + 200 warmup: the gate passed for 8 of 8 PRNG seeds (0-7); at 4 x 600 in 6 of 8
     # (R-hat 1.0103 and 1.0105), and with 150 warmup in 5 of 6 (benchmarks/LOG.md).
     quick = cfg.min_time < 1.0
     draws, warmup = (100, 100) if quick else (700, 200)
-    seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
+    prng_seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
     runs = []
-    for s in seeds:
+    for s in prng_seeds:
         jax.clear_caches()  # each fit compiles afresh, as in a new process
         t0 = time.perf_counter()
         fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=s, progress=False)
@@ -305,11 +305,11 @@ def measure_cohort_fit(cfg: Config) -> str:
         t = truth.loc[list(post["athlete"].values), name].to_numpy()
         cover.append(f"{name} {int(np.sum((t >= lo) & (t <= hi)))}/{len(t)}")
 
-    mp = seed.run_all_multibody_params()
-    out = seed.simulate_multibody(mp, t_end=18.0, dt=4e-3)
-    real = seed._mock_real_imu(out["imu"], seed=7)
+    mp = seed_listing.run_all_multibody_params()
+    out = seed_listing.simulate_multibody(mp, t_end=18.0, dt=4e-3)
+    real = seed_listing._mock_real_imu(out["imu"], seed=7)
     t0 = time.perf_counter()
-    seed.seed_sysid(real, mp)
+    seed_listing.seed_sysid(real, mp)
     theirs = time.perf_counter() - t0
 
     def each(values) -> str:
@@ -318,12 +318,13 @@ def measure_cohort_fit(cfg: Config) -> str:
     return (
         f"seed cohort, 36 athletes x ~19 strokes: rowbayes NUTS 4 chains x {draws} draws "
         f"(+{warmup} warmup, chains parallel on {jax.local_device_count()} host devices), "
-        f"seeds {each(map(str, seeds))}: {each(f'{t:.1f}' for t, _ in runs)} s incl. compile "
+        f"PRNG seeds {each(map(str, prng_seeds))}: {each(f'{t:.1f}' for t, _ in runs)} s "
+        f"incl. compile "
         f"(median {ours:.1f} s), gate passed {sum(g.passed for g in gates)}/{len(gates)} "
         f"(max R-hat {each(f'{g.max_rhat:.3f}' for g in gates)}, min bulk ESS "
         f"{each(f'{g.min_ess_bulk:.0f}' for g in gates)}, divergences "
         f"{each(str(g.n_divergent) for g in gates)}), median {ess_s:.2f} min-ESS/s, "
-        f"90% intervals (seed {seeds[0]}) cover the truth: {', '.join(cover)}; seed "
+        f"90% intervals (PRNG seed {prng_seeds[0]}) cover the truth: {', '.join(cover)}; seed "
         f"least_squares SysID of ONE athlete (max_nfev=6, point estimate) {theirs:.1f} s; "
         f"target cohort <= one seed fit: {'met' if ours <= theirs else 'NOT met'}, "
         f"ratio={theirs / ours:.3f}"

@@ -120,7 +120,9 @@ def _params(preset_name: str, overrides: dict[str, object]):
     try:
         return preset(preset_name, **overrides)
     except (ValueError, TypeError) as err:
-        raise InputError(str(err), fix="see `rowbayes simulate --help` and the README's table")
+        raise InputError(
+            str(err), fix="see `rowbayes simulate --help` and docs/simulator.md#presets"
+        )
 
 
 def _check_size(duration: float, dt: float, max_rows: int) -> None:
@@ -596,6 +598,13 @@ def _open_unit_interval(text: str) -> float:
     return value
 
 
+# "seed" as a preset is the seed paper's parameter set; --seed and --mock-real take PRNG seeds.
+_PRESET_HELP = (
+    "seed: the seed paper's listing defaults (its figures); 8+: a calibrated men's eight "
+    "(docs/simulator.md#presets)"
+)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="rowbayes",
@@ -606,11 +615,11 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         "simulate",
         help="simulate a boat and write a time series table",
-        description="Simulate the seed's baseline or multibody model and write "
+        description="Simulate the seed paper's baseline or multibody model and write "
         "one row per time step (or per node of one steady stroke) with a synthetic "
         "hull IMU. Units: SI (s, m, m/s, rad, N, J).",
     )
-    s.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    s.add_argument("--preset", choices=("seed", "8+"), default="seed", help=_PRESET_HELP)
     s.add_argument("--model", choices=("baseline", "multibody"), default="multibody")
     s.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (at most T/20)")
@@ -650,14 +659,16 @@ def _parser() -> argparse.ArgumentParser:
         "--imu-convention",
         choices=("sensor", "seed"),
         default="sensor",
-        help="sensor: specific force, az=+9.81 at rest (default); seed: the listing's",
+        help="sensor: specific force, az=+9.81 at rest (default); seed: the paper listing's, "
+        "az=-9.81 at rest",
     )
     s.add_argument(
         "--mock-real",
         type=int,
         default=None,
-        metavar="SEED",
-        help="corrupt the IMU with the seed's bias/drift/noise (PRNG seed)",
+        metavar="PRNG_SEED",
+        help="corrupt the IMU with the paper's mock-real bias, drift and noise, drawn from "
+        "this PRNG seed (an integer)",
     )
     s.add_argument("--out", required=True, help="output .csv or .parquet")
     s.add_argument("--force", action="store_true", help="overwrite an existing output")
@@ -668,7 +679,7 @@ def _parser() -> argparse.ArgumentParser:
         help="regenerate the seed paper's figures 1-8",
         description="Regenerate the seed paper's simulator figures 1-8 as PNGs.",
     )
-    f.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    f.add_argument("--preset", choices=("seed", "8+"), default="seed", help=_PRESET_HELP)
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
     f.set_defaults(func=_cmd_figures)
@@ -748,7 +759,9 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--chains", type=_int_at_least(1), default=4)
     fp.add_argument("--draws", type=_int_at_least(1), default=1000)
     fp.add_argument("--warmup", type=_int_at_least(0), default=1000)
-    fp.add_argument("--seed", type=int, default=0)
+    fp.add_argument(
+        "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
+    )
     fp.add_argument(
         "--target-accept",
         type=_open_unit_interval,

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import seed_listing as seed
+import seed_listing
 
 from rowbayes.features import (
     FEATURES,
@@ -207,7 +207,7 @@ def test_disturbance_index_is_the_listings_and_unit_free():
     tab = features_table(_strokeset(40, rng))
     dri = disturbance_index(tab)
     # The listing's arithmetic (its own components, same z-scoring and weights), fed ours.
-    listing = seed.disturbance_risk_index(
+    listing = seed_listing.disturbance_risk_index(
         {
             "a_jerk_rms": tab["recovery_pitch_rate_rms"],
             "pitch_rms": tab["recovery_pitch_rms"],

@@ -5,12 +5,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import seed_listing as seed
+import seed_listing
 
 from rowbayes.sim import preset, replace, simulate, synthetic_imu
 
 
-def _ours(mp: seed.MultibodyParams):
+def _ours(mp: seed_listing.MultibodyParams):
     """The same parameters as a rowbayes Params."""
     return replace(
         preset("seed"),
@@ -39,17 +39,19 @@ def _ours(mp: seed.MultibodyParams):
 
 
 CASES = {
-    "listing defaults": seed.MultibodyParams(),
-    "run_all figures": seed.run_all_multibody_params(),
-    "sine thrust, poly recovery": seed.MultibodyParams(thrust_kind="sine", recovery_shape="poly"),
-    "square thrust": seed.MultibodyParams(thrust_kind="square", imu_x=1.5),
+    "listing defaults": seed_listing.MultibodyParams(),
+    "run_all figures": seed_listing.run_all_multibody_params(),
+    "sine thrust, poly recovery": seed_listing.MultibodyParams(
+        thrust_kind="sine", recovery_shape="poly"
+    ),
+    "square thrust": seed_listing.MultibodyParams(thrust_kind="square", imu_x=1.5),
 }
 
 
 @pytest.fixture(scope="module", params=list(CASES))
 def pair(request):
     mp = CASES[request.param]
-    ref = seed.simulate_multibody(mp, t_end=6.0, dt=4e-3)
+    ref = seed_listing.simulate_multibody(mp, t_end=6.0, dt=4e-3)
     ours = simulate(_ours(mp), 6.0, 4e-3, stages="listing")
     return mp, ref, ours
 
@@ -86,8 +88,8 @@ def test_seed_imu_convention_matches_the_listing(pair):
 
 
 def test_baseline_matches_the_listing():
-    bp = seed.run_all_baseline_params()
-    ref = seed.simulate_baseline(bp, t_end=8.0, dt=2e-3)
+    bp = seed_listing.run_all_baseline_params()
+    ref = seed_listing.simulate_baseline(bp, t_end=8.0, dt=2e-3)
     p = replace(
         preset("seed"),
         m_hull=250.0,
