@@ -611,7 +611,29 @@ def _parser() -> argparse.ArgumentParser:
         description="Rowing sensor data to calibrated, uncertainty-aware decisions.",
     )
     sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_add_simulate, _add_figures, _add_analyze, _add_fit, _add_demo):
+        add(sub)
+    return ap
 
+
+def _add_grid(p: argparse.ArgumentParser, default: int, what: str) -> None:
+    """``--n-drive`` and ``--n-recovery``: ``what`` on each phase (RK4 steps, grid points)."""
+    for phase in ("drive", "recovery"):
+        p.add_argument(
+            f"--n-{phase}",
+            type=_int_at_least(MIN_STEPS),
+            default=default,
+            help=what.format(phase=phase),
+        )
+
+
+def _add_output(p: argparse.ArgumentParser, what: str = "an existing output") -> None:
+    """``--out`` (a table) and ``--force``."""
+    p.add_argument("--out", required=True, help="output .csv or .parquet")
+    p.add_argument("--force", action="store_true", help=f"overwrite {what}")
+
+
+def _add_simulate(sub) -> None:
     s = sub.add_parser(
         "simulate",
         help="simulate a boat and write a time series table",
@@ -635,18 +657,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write one periodic steady-state stroke instead of a transient",
     )
-    s.add_argument(
-        "--n-drive",
-        type=_int_at_least(MIN_STEPS),
-        default=64,
-        help="steady state: RK4 steps on the drive",
-    )
-    s.add_argument(
-        "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
-        default=64,
-        help="steady state: RK4 steps on the recovery",
-    )
+    _add_grid(s, 64, "steady state: RK4 steps on the {phase}")
     s.add_argument(
         "--max-rows",
         type=_int_at_least(1),
@@ -670,10 +681,11 @@ def _parser() -> argparse.ArgumentParser:
         help="corrupt the IMU with the paper's mock-real bias, drift and noise, drawn from "
         "this PRNG seed (an integer)",
     )
-    s.add_argument("--out", required=True, help="output .csv or .parquet")
-    s.add_argument("--force", action="store_true", help="overwrite an existing output")
+    _add_output(s)
     s.set_defaults(func=_cmd_simulate)
 
+
+def _add_figures(sub) -> None:
     f = sub.add_parser(
         "figures",
         help="regenerate the seed paper's figures 1-8",
@@ -684,6 +696,8 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
     f.set_defaults(func=_cmd_figures)
 
+
+def _add_analyze(sub) -> None:
     a = sub.add_parser(
         "analyze",
         help="sensor files -> per-stroke features table",
@@ -705,18 +719,7 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         choices=("auto", "imu-csv", "parquet", "quiske", "speedcoach", "fit"),
     )
-    a.add_argument(
-        "--n-drive",
-        type=_int_at_least(MIN_STEPS),
-        default=32,
-        help="phase-grid points on the drive",
-    )
-    a.add_argument(
-        "--n-recovery",
-        type=_int_at_least(MIN_STEPS),
-        default=32,
-        help="phase-grid points on the recovery",
-    )
+    _add_grid(a, 32, "phase-grid points on the {phase}")
     a.add_argument(
         "--columns",
         type=_columns,
@@ -740,10 +743,11 @@ def _parser() -> argparse.ArgumentParser:
         help="Quiske files: a damaged curve is an error (raise, the default) or leaves that "
         "stroke's curve features empty (nan)",
     )
-    a.add_argument("--out", required=True, help="output .csv or .parquet")
-    a.add_argument("--force", action="store_true", help="overwrite an existing output")
+    _add_output(a)
     a.set_defaults(func=_cmd_analyze)
 
+
+def _add_fit(sub) -> None:
     fp = sub.add_parser(
         "fit",
         help="fit a hierarchical model to per-stroke features",
@@ -784,6 +788,8 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--force", action="store_true", help="overwrite an existing output")
     fp.set_defaults(func=_cmd_fit)
 
+
+def _add_demo(sub) -> None:
     d = sub.add_parser(
         "demo",
         help="run the main job on embedded defaults",
@@ -795,7 +801,6 @@ def _parser() -> argparse.ArgumentParser:
     # the same steps and files with tiny settings (a short session, a short fit): for tests
     d.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
     d.set_defaults(func=_cmd_demo)
-    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
