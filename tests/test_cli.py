@@ -1,5 +1,7 @@
 """The command line: outputs, overwrite protection, one-line errors with exit status 2."""
 
+import argparse
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -118,17 +120,34 @@ def test_figures_writes_eight_pngs_and_protects_them(tmp_path, capsys):
 
 
 def test_help_for_every_subcommand(capsys):
-    for cmd in ("simulate", "figures", "demo"):
+    from rowbayes.cli import _parser
+
+    (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert set(sub.choices) == {"simulate", "figures", "analyze", "fit", "demo"}
+    for cmd in sub.choices:
         with pytest.raises(SystemExit) as exc:
             main([cmd, "--help"])
         assert exc.value.code == 0
-        assert "usage: rowbayes" in capsys.readouterr().out
+        assert f"usage: rowbayes {cmd}" in capsys.readouterr().out
 
 
 def test_demo_runs_end_to_end(tmp_path, capsys):
+    """Every step of the demo and every file it writes, with its tiny settings (a short
+    session, a short fit): the same code as the full demo."""
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out)]) == 0
-    assert len(list((out / "figures" / "8plus").glob("*.png"))) == 8
+    assert main(["demo", "--out", str(out), "--quick"]) == 0
+    written = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
+    pngs = {p for p in written if p.endswith(".png")}
+    assert written - pngs == {
+        "steady_state_summary.csv",
+        "synthetic_session_mock_real.csv",
+        "features.csv",
+        "demo_cohort_features.csv",
+        "demo_cohort_posterior.nc",
+    }
+    for preset in ("seed", "8plus"):
+        assert len([p for p in pngs if p.startswith(f"figures/{preset}/")]) == 8, preset
+    assert len(pngs) == 16
     feats = pd.read_csv(out / "features.csv")
     assert set(feats.session_id) == {"synthetic_session_A01", "quiske_per_stroke_new"}
     summary = pd.read_csv(out / "steady_state_summary.csv")
