@@ -18,7 +18,16 @@ __all__ = ["read", "sniff_format", "FORMATS", "READER_OPTIONS"]
 #: Formats :func:`read` understands (besides ``"auto"``).
 FORMATS = ("imu-csv", "parquet", "quiske", "speedcoach", "fit")
 
-_IMU_OPTIONS = ("columns", "time_unit", "accel_unit", "gyro_unit", "check_units")
+_IMU_OPTIONS = (
+    "columns",
+    "time_unit",
+    "accel_unit",
+    "gyro_unit",
+    "check_units",
+    "max_gap",
+    "min_rate",
+    "min_duration",
+)
 #: Keyword arguments each format's reader takes through :func:`read` (besides the path).
 READER_OPTIONS = {
     "imu-csv": _IMU_OPTIONS,
