@@ -69,7 +69,7 @@ def smoothness_sweep(p: Params, blends) -> dict[str, np.ndarray]:
             "cv_v": jnp.sqrt(mean((st.v - v_mean) ** 2)) / v_mean,
         }
 
-    out = jax.vmap(one)(jnp.asarray(blends, dtype=float))
+    out = jax.jit(jax.vmap(one))(jnp.asarray(blends, dtype=float))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -160,7 +160,8 @@ def _kd_rate_sweep_figure(pb: Params):
         st = steady_state(replace(pb, k_drag=k, stroke_rate_spm=r), model="baseline")
         return st.v_mean, st.E_drag[-1] / st.distance
 
-    vm, diss = jax.vmap(sweep)(jnp.asarray(KD.ravel()), jnp.asarray(SPM.ravel()))
+    # Sweeps are jitted: one compiled program, not the vmapped solver dispatched op by op.
+    vm, diss = jax.jit(jax.vmap(sweep))(jnp.asarray(KD.ravel()), jnp.asarray(SPM.ravel()))
     vm, diss = np.asarray(vm).reshape(KD.shape), np.asarray(diss).reshape(KD.shape)
     fig, axs = _pyplot().subplots(1, 2, figsize=(10, 4))
     ext = [spm[0], spm[-1], kd[0], kd[-1]]
@@ -205,7 +206,9 @@ def _sensitivity_figure(pb: Params):
     impulse = float(pb.F_peak * pb.drive_fraction * pb.period * shape_mean(pb))
     fig, axs = _pyplot().subplots(1, 3, figsize=(12, 3.8))
     kds = jnp.linspace(0.6, 1.8, 25) * pb.k_drag
-    v_kd = jax.vmap(lambda k: steady_state(replace(pb, k_drag=k), model="baseline").v_mean)(kds)
+    v_kd = jax.jit(
+        jax.vmap(lambda k: steady_state(replace(pb, k_drag=k), model="baseline").v_mean)
+    )(kds)
     axs[0].plot(np.asarray(kds), np.asarray(v_kd))
     axs[0].set(xlabel=r"$k_d$ (N s$^2$ m$^{-2}$)", ylabel="mean speed (m/s)", title="Drag")
     for sc in (0.8, 1.0, 1.2):
@@ -221,7 +224,7 @@ def _sensitivity_figure(pb: Params):
         st = steady_state(replace(pi, stroke_rate_spm=r), model="baseline")
         return st.v_mean, jnp.max(st.v) - jnp.min(st.v)
 
-    vr, amp = jax.vmap(by_rate)(rates)
+    vr, amp = jax.jit(jax.vmap(by_rate))(rates)
     axs[2].plot(np.asarray(rates), np.asarray(vr), label="mean speed")
     axs[2].set(xlabel="stroke rate (spm)", ylabel="mean speed (m/s)", title="Rate (fixed impulse)")
     ax2 = axs[2].twinx()
