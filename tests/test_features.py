@@ -1,5 +1,7 @@
 """Per-stroke features: reference values on constructed curves, simulated strokes, gradients."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -131,6 +133,13 @@ def test_simulated_surge_is_what_the_pipeline_makes_of_the_sensor():
     np.testing.assert_allclose(got[smooth], expected[smooth], rtol=0, atol=1e-9)
 
 
+@functools.partial(jax.jit, static_argnums=0)  # one program per grid, shared by the presets
+def _check_area(n, p):
+    st = steady_state(p, n_drive=n, n_recovery=n)
+    f = stroke_features(simulated_curves(st, p), st.period, st.drive_fraction, n_drive=n)
+    return f["check_area"]
+
+
 @pytest.mark.parametrize(
     ("name", "kw"),
     [("seed", {}), ("seed", {"recovery_shape": "blend", "recovery_blend": 1.0}), ("8+", {})],
@@ -144,9 +153,7 @@ def test_check_area_is_second_order_across_the_catch_and_finish_jumps(name, kw):
     p = preset(name, **kw)
 
     def check_area(n):
-        st = steady_state(p, n_drive=n, n_recovery=n)
-        f = stroke_features(simulated_curves(st, p), st.period, st.drive_fraction, n_drive=n)
-        return float(f["check_area"])
+        return float(_check_area(n, p))
 
     ref = check_area(512)
     for n in (16, 32, 64, 128):
