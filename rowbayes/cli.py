@@ -121,7 +121,9 @@ def _params(preset_name: str, overrides: dict[str, object]):
     try:
         return preset(preset_name, **overrides)
     except (ValueError, TypeError) as err:
-        raise InputError(str(err), fix="see `rowbayes simulate --help` and the README's table")
+        raise InputError(
+            str(err), fix="see `rowbayes simulate --help` and docs/simulator.md#presets"
+        )
 
 
 def _check_size(duration: float, dt: float, max_rows: int) -> None:
@@ -650,21 +652,50 @@ def _open_unit_interval(text: str) -> float:
     return value
 
 
+# "seed" as a preset is the seed paper's parameter set; --seed and --mock-real take PRNG seeds.
+_PRESET_HELP = (
+    "seed: the seed paper's listing defaults (its figures); 8+: a calibrated men's eight "
+    "(docs/simulator.md#presets)"
+)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="rowbayes",
         description="Rowing sensor data to calibrated, uncertainty-aware decisions.",
     )
     sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_add_simulate, _add_figures, _add_analyze, _add_fit, _add_demo):
+        add(sub)
+    return ap
 
+
+def _add_grid(p: argparse.ArgumentParser, default: int, what: str) -> None:
+    """``--n-drive`` and ``--n-recovery``: ``what`` on each phase (RK4 steps, grid points)."""
+    for phase in ("drive", "recovery"):
+        p.add_argument(
+            f"--n-{phase}",
+            type=_int_at_least(MIN_STEPS, MAX_STEPS),
+            default=default,
+            help=what.format(phase=phase),
+        )
+
+
+def _add_output(p: argparse.ArgumentParser, what: str = "an existing output") -> None:
+    """``--out`` (a table) and ``--force``."""
+    p.add_argument("--out", required=True, help="output .csv or .parquet")
+    p.add_argument("--force", action="store_true", help=f"overwrite {what}")
+
+
+def _add_simulate(sub) -> None:
     s = sub.add_parser(
         "simulate",
         help="simulate a boat and write a time series table",
-        description="Simulate the seed's baseline or multibody model and write "
+        description="Simulate the seed paper's baseline or multibody model and write "
         "one row per time step (or per node of one steady stroke) with a synthetic "
         "hull IMU. Units: SI (s, m, m/s, rad, N, J).",
     )
-    s.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    s.add_argument("--preset", choices=("seed", "8+"), default="seed", help=_PRESET_HELP)
     s.add_argument("--model", choices=("baseline", "multibody"), default="multibody")
     s.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (at most T/20)")
@@ -680,18 +711,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write one periodic steady-state stroke instead of a transient",
     )
-    s.add_argument(
-        "--n-drive",
-        type=_int_at_least(MIN_STEPS, MAX_STEPS),
-        default=64,
-        help="steady state: RK4 steps on the drive",
-    )
-    s.add_argument(
-        "--n-recovery",
-        type=_int_at_least(MIN_STEPS, MAX_STEPS),
-        default=64,
-        help="steady state: RK4 steps on the recovery",
-    )
+    _add_grid(s, 64, "steady state: RK4 steps on the {phase}")
     s.add_argument(
         "--max-rows",
         type=_int_at_least(1),
@@ -704,29 +724,34 @@ def _parser() -> argparse.ArgumentParser:
         "--imu-convention",
         choices=("sensor", "seed"),
         default="sensor",
-        help="sensor: specific force, az=+9.81 at rest (default); seed: the listing's",
+        help="sensor: specific force, az=+9.81 at rest (default); seed: the paper listing's, "
+        "az=-9.81 at rest",
     )
     s.add_argument(
         "--mock-real",
         type=int,
         default=None,
-        metavar="SEED",
-        help="corrupt the IMU with the seed's bias/drift/noise (PRNG seed)",
+        metavar="PRNG_SEED",
+        help="corrupt the IMU with the paper's mock-real bias, drift and noise, drawn from "
+        "this PRNG seed (an integer)",
     )
-    s.add_argument("--out", required=True, help="output .csv or .parquet")
-    s.add_argument("--force", action="store_true", help="overwrite an existing output")
+    _add_output(s)
     s.set_defaults(func=_cmd_simulate)
 
+
+def _add_figures(sub) -> None:
     f = sub.add_parser(
         "figures",
         help="regenerate the seed paper's figures 1-8",
         description="Regenerate the seed paper's simulator figures 1-8 as PNGs.",
     )
-    f.add_argument("--preset", choices=("seed", "8+"), default="seed")
+    f.add_argument("--preset", choices=("seed", "8+"), default="seed", help=_PRESET_HELP)
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
     f.set_defaults(func=_cmd_figures)
 
+
+def _add_analyze(sub) -> None:
     a = sub.add_parser(
         "analyze",
         help="sensor files -> per-stroke features table",
@@ -748,18 +773,7 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         choices=("auto", "imu-csv", "parquet", "quiske", "speedcoach", "fit"),
     )
-    a.add_argument(
-        "--n-drive",
-        type=_int_at_least(MIN_STEPS, MAX_STEPS),
-        default=32,
-        help="phase-grid points on the drive",
-    )
-    a.add_argument(
-        "--n-recovery",
-        type=_int_at_least(MIN_STEPS, MAX_STEPS),
-        default=32,
-        help="phase-grid points on the recovery",
-    )
+    _add_grid(a, 32, "phase-grid points on the {phase}")
     a.add_argument(
         "--columns",
         type=_columns,
@@ -783,10 +797,11 @@ def _parser() -> argparse.ArgumentParser:
         help="Quiske files: a damaged curve is an error (raise, the default) or leaves that "
         "stroke's curve features empty (nan)",
     )
-    a.add_argument("--out", required=True, help="output .csv or .parquet")
-    a.add_argument("--force", action="store_true", help="overwrite an existing output")
+    _add_output(a)
     a.set_defaults(func=_cmd_analyze)
 
+
+def _add_fit(sub) -> None:
     fp = sub.add_parser(
         "fit",
         help="fit a hierarchical model to per-stroke features",
@@ -802,7 +817,9 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--chains", type=_int_at_least(1), default=4)
     fp.add_argument("--draws", type=_int_at_least(1), default=1000)
     fp.add_argument("--warmup", type=_int_at_least(0), default=1000)
-    fp.add_argument("--seed", type=int, default=0)
+    fp.add_argument(
+        "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
+    )
     fp.add_argument(
         "--target-accept",
         type=_open_unit_interval,
@@ -825,6 +842,8 @@ def _parser() -> argparse.ArgumentParser:
     fp.add_argument("--force", action="store_true", help="overwrite an existing output")
     fp.set_defaults(func=_cmd_fit)
 
+
+def _add_demo(sub) -> None:
     d = sub.add_parser(
         "demo",
         help="run the main job on embedded defaults",
@@ -836,7 +855,6 @@ def _parser() -> argparse.ArgumentParser:
     # the same steps and files with tiny settings (a short session, a short fit): for tests
     d.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
     d.set_defaults(func=_cmd_demo)
-    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
