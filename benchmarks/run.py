@@ -297,13 +297,7 @@ def measure_cohort_fit(cfg: Config) -> str:
     gates = [f.gate for _, f in runs]
     fit = runs[0][1]
     ess_s = statistics.median(g.min_ess_bulk / t for (t, _), g in zip(runs, gates, strict=True))
-    post = fit.tree["posterior"].to_dataset()
-    cover = []
-    for name in ("recovery_blend", "alpha", "thrust_scale"):
-        x = post[name].stack(sample=("chain", "draw")).transpose("athlete", "sample").values
-        lo, hi = np.quantile(x, [0.05, 0.95], axis=1)
-        t = truth.loc[list(post["athlete"].values), name].to_numpy()
-        cover.append(f"{name} {int(np.sum((t >= lo) & (t <= hi)))}/{len(t)}")
+    cover = _coverage_text(fit, truth)
 
     mp = seed_listing.run_all_multibody_params()
     out = seed_listing.simulate_multibody(mp, t_end=18.0, dt=4e-3)
@@ -324,10 +318,55 @@ def measure_cohort_fit(cfg: Config) -> str:
         f"(max R-hat {each(f'{g.max_rhat:.3f}' for g in gates)}, min bulk ESS "
         f"{each(f'{g.min_ess_bulk:.0f}' for g in gates)}, divergences "
         f"{each(str(g.n_divergent) for g in gates)}), median {ess_s:.2f} min-ESS/s, "
-        f"90% intervals (PRNG seed {prng_seeds[0]}) cover the truth: {', '.join(cover)}; seed "
+        f"90% intervals (PRNG seed {prng_seeds[0]}) cover the truth: {cover}; seed "
         f"least_squares SysID of ONE athlete (max_nfev=6, point estimate) {theirs:.1f} s; "
         f"target cohort <= one seed fit: {'met' if ours <= theirs else 'NOT met'}, "
         f"ratio={theirs / ours:.3f}"
+    )
+
+
+def _coverage_text(fit, truth) -> str:
+    """Per parameter: covered/athletes of the 90 % intervals, the verdicts, and whether the
+    count is inside the 99 % binomial range (measured) or above its lower end (flagged)."""
+    from rowbayes.study import truth_coverage
+
+    names = ("alpha", "beta", "recovery_blend", "thrust_scale", "drive_fraction")
+    cover = truth_coverage(fit.summary, truth[[c for c in names if c in truth.columns]])
+    return ", ".join(
+        f"{r.parameter} {r.covered}/{r.athletes} ({r.verdicts}; "
+        f"{'ok' if r.ok else 'OUTSIDE'} {r.expected_lo}-{r.expected_hi})"
+        for r in cover.itertuples()
+    )
+
+
+def measure_misspecified_fit(cfg: Config) -> str:
+    """The shipped misspecified cohort (tests/data/misspecified_cohort: 24 athletes from an
+    independent generator with sensor position, mount, drag, force curve, drive fraction and
+    mass varying per athlete): the seed hull-IMU config's fit time, gate and per-parameter
+    coverage, beside the seed cohort's line."""
+    import pandas as pd
+
+    from rowbayes.infer import fit_table, load_model_spec
+
+    root = Path(__file__).resolve().parents[1]
+    cohort = root / "tests" / "data" / "misspecified_cohort"
+    table = pd.read_csv(cohort / "features.csv", dtype={"athlete_id": str})
+    truth = pd.read_csv(cohort / "truth.csv", dtype={"athlete_id": str}).set_index("athlete_id")
+    spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
+    quick = cfg.min_time < 1.0
+    draws, warmup = (100, 100) if quick else (700, 300)
+    jax.clear_caches()
+    t0 = time.perf_counter()
+    fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=0, progress=False)
+    took = time.perf_counter() - t0
+    g = fit.gate
+    return (
+        f"misspecified cohort, {fit.data.n_athletes} athletes x ~"
+        f"{fit.data.n_strokes // fit.data.n_athletes} strokes (independent generator): "
+        f"rowbayes NUTS 4 chains x {draws} draws (+{warmup} warmup) {took:.1f} s incl. compile, "
+        f"gate {'passed' if g.passed else 'FAILED'} (max R-hat {g.max_rhat:.3f}, min bulk ESS "
+        f"{g.min_ess_bulk:.0f}, divergences {g.n_divergent}); 90% intervals cover the truth: "
+        f"{_coverage_text(fit, truth)}"
     )
 
 
@@ -347,6 +386,7 @@ MEASURES: list[Measure] = [
     Measure("peer_8plus", measure_peer_eight),
     Measure("pipeline", measure_pipeline),
     Measure("cohort_fit", measure_cohort_fit),
+    Measure("misspecified_fit", measure_misspecified_fit),
 ]
 
 

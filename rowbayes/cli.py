@@ -533,15 +533,17 @@ def _print_fit(fit, truth=None) -> None:
     if not fit.summary["element"].astype(bool).any():  # e.g. a feature, for the discrepancy
         cols.remove("element")
     summary = fit.summary[[c for c in cols if c in fit.summary.columns]].copy()
-    prior, pop = fit.summary["prior_dominated"], fit.summary["population_dominated"]
-    summary["note"] = [
-        "PRIOR-DOMINATED" if a else "FROM-POPULATION" if b else "" for a, b in zip(prior, pop)
+    # what the data cannot tell, in capitals where the value is not a measurement
+    summary["verdict"] = [
+        v.upper() if v in ("prior", "fragile") else v for v in fit.summary["verdict"]
     ]
     if truth is not None:
         summary.insert(
             5, "truth", [truth.get((p, a)) for p, a in zip(summary.parameter, summary.athlete)]
         )
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    for line in _unmeasured(fit):
+        print(line)
     if fit.tree.attrs.get("holdout_strokes", 0) and "posterior_predictive" in fit.tree.children:
         from .infer import predictive_checks
 
@@ -549,6 +551,25 @@ def _print_fit(fit, truth=None) -> None:
         print("\nposterior predictive checks on held-out strokes (90 % intervals):")
         print(checks.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     print(format_gate(fit.gate), file=sys.stderr)
+
+
+def _unmeasured(fit) -> list[str]:
+    """One line per parameter that some athletes' verdicts flag (``prior``, ``fragile``): how
+    many, and the reason of the athlete whose reason is most typical (the median signal)."""
+    if "identifiability" not in fit.tree.children:
+        return []
+    v = fit.tree["identifiability"].to_dataset().to_dataframe().reset_index()
+    lines = []
+    for name, g in v.groupby("parameter", sort=False):
+        flagged = g[g["verdict"].isin(["prior", "fragile"])]
+        if flagged.empty:
+            continue
+        typical = flagged.sort_values("signal").iloc[len(flagged) // 2]
+        lines.append(
+            f"NOT MEASURED {name}: {'/'.join(sorted(set(flagged['verdict'])))} for "
+            f"{len(flagged)}/{len(g)} athletes, e.g. {typical['athlete']}: {typical['reason']}"
+        )
+    return lines
 
 
 def _cmd_fit(args) -> int:

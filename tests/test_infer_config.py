@@ -47,6 +47,16 @@ def test_the_three_required_configs_exist():
     assert {"seed_hull_imu", "hull_imu_gps", "eight_hull_imu_gps"} <= names
 
 
+def _centred_blend_and_thrust(spec):
+    """The spec with the blend and the thrust scale centred (the shipped configs non-centre
+    everything): both parametrisations in one spec."""
+    params = tuple(
+        dataclasses.replace(p, centered=p.name in ("recovery_blend", "thrust_scale"))
+        for p in spec.parameters
+    )
+    return dataclasses.replace(spec, parameters=params)
+
+
 def _base():
     return tomllib.loads((Path(__file__).parents[1] / "models" / "seed_hull_imu.toml").read_text())
 
@@ -158,7 +168,7 @@ def test_cohort_data_bins_rates_and_masks_missing_features():
 
 
 def test_prior_predictive_has_the_model_shapes():
-    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    spec = _centred_blend_and_thrust(load_model_spec(MODELS[0].parent / "seed_hull_imu.toml"))
     tab = pd.DataFrame(
         {
             "athlete_id": np.repeat(["a", "b", "c"], 4),
@@ -180,7 +190,7 @@ def test_prior_predictive_has_the_model_shapes():
         rtol=1e-12,
     )
     d = _base()
-    d["parameters"]["recovery_blend"].update(transform="logit", loc=[0.0, 1.0])
+    d["parameters"]["recovery_blend"].update(transform="logit", loc=[0.0, 1.0], centered=True)
     logit = prior_predictive(jax.random.key(0), data, parse_model_spec(d), draws=3)
     blend = np.asarray(logit["recovery_blend"])
     np.testing.assert_allclose(blend, 1 / (1 + np.exp(-logit["recovery_blend_u"])), rtol=1e-12)
@@ -194,7 +204,7 @@ def test_centred_and_non_centred_are_the_same_prior():
     the population spreads are HalfNormal(scale prior) in both (one-sample KS)."""
     from scipy import stats
 
-    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    spec = _centred_blend_and_thrust(load_model_spec(MODELS[0].parent / "seed_hull_imu.toml"))
     assert spec.param("recovery_blend").centered and not spec.param("alpha").centered
     flipped = dataclasses.replace(
         spec,
@@ -235,7 +245,7 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
 
     from rowbayes.infer._model import _from_standard_normal, prior_draws
 
-    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    spec = _centred_blend_and_thrust(load_model_spec(MODELS[0].parent / "seed_hull_imu.toml"))
     tab = pd.DataFrame({"athlete_id": ["a", "b"], "stroke_rate_spm": [30.0, 31.0]})
     for f in spec.features:
         tab[f] = 0.0
@@ -244,16 +254,20 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
     full = prior_predictive(jax.random.key(2), data, spec, draws=2000)
     assert prior.values["noise"].shape == (2000, len(spec.features))
     assert "obs" not in prior.values and "mu_pair" not in prior.values
-    for name in ("alpha", "recovery_blend", "thrust_scale", "alpha_scale", "noise"):
+    for name in ("alpha", "recovery_blend", "thrust_scale", "alpha_scale", "noise",
+                 "discrepancy_scale", "discrepancy_cohort_z"):  # fmt: skip
         x, y = (
             prior.values[name].reshape(2000, -1)[:, 0],
             np.asarray(full[name]).reshape(2000, -1)[:, 0],
         )
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
     # latent sites only, each with its map to the unconstrained space
+    # (the athletes' offsets are integrated out in a fit: not among them)
     assert set(prior.transforms) == {
         "alpha_loc", "alpha_scale_w", "alpha_z", "recovery_blend_loc", "recovery_blend_scale",
         "recovery_blend_u", "thrust_scale_loc", "thrust_scale_scale", "thrust_scale_u", "noise",
+        "drive_fraction_loc", "drive_fraction_scale_w", "drive_fraction_z", "beta_loc",
+        "beta_scale_w", "beta_z", "discrepancy_scale", "discrepancy_cohort_z",
     }  # fmt: skip
     init = prior.initial_params(chains=3)
     assert init["alpha_z"].shape == (3, 2) and init["noise"].shape == (3, len(spec.features))

@@ -61,7 +61,7 @@ def test_ranks_are_uniform_and_intervals_cover(calibration):
     spec, result = calibration
     cov = interval_coverage(result).set_index("parameter")
     names = [p.name for p in spec.parameters if p.level == "athlete"]
-    assert list(cov.index) == names
+    assert sorted(cov.index) == sorted(names)
     for name, row in cov.iterrows():
         assert row.intervals == 3 * REPLICATES
         assert row.expected_lo <= row.covered <= row.expected_hi, (name, row.to_dict())

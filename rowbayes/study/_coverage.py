@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
 from ._sbc import binomial_range
@@ -48,8 +49,9 @@ def truth_coverage(
     hi_name = f"q{round(50 * (1 + prob)):02d}"
     rows = summary[summary["athlete"].astype(str) != ""]
     rows = rows[rows["parameter"].isin(truth.columns)]
-    true = truth.loc[rows["athlete"].astype(str)]
-    value = [true.at[a, p] for a, p in zip(rows["athlete"].astype(str), rows["parameter"])]
+    value = np.array(
+        [truth.at[a, p] for a, p in zip(rows["athlete"].astype(str), rows["parameter"])]
+    )
     frame = rows.assign(
         truth=value,
         covered=(rows[lo_name].to_numpy() <= value) & (value <= rows[hi_name].to_numpy()),
