@@ -137,7 +137,8 @@ def fit_table(
         raise ValueError(f"method={method!r} must be one of {', '.join(METHODS)}")
     if holdout_every == 1 or holdout_every < 0:
         raise InputError(
-            f"holdout_every={holdout_every} would hold out every stroke",
+            f"holdout_every={holdout_every} "
+            + ("would hold out every stroke" if holdout_every == 1 else "is negative"),
             column="holdout_every",
             fix="use 0 (no holdout) or K >= 2 (every K-th stroke held out)",
         )
