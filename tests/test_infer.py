@@ -399,9 +399,10 @@ def test_fit_cli(tmp_path, capsys):
 
 
 def test_offsets_integrated_out_are_the_multivariate_normal():
-    """Conditioning, each athlete's offsets δ_af ~ N(0, s_f²) are integrated out: the factor
-    equals the log-density of the athlete's strokes of each feature under N(μ, σ²I + s²11ᵀ)
-    (SciPy), and the recorded shift is E[δ | y] = s² 1ᵀ (σ²I + s²11ᵀ)⁻¹ (y − μ)."""
+    """Conditioning, the cohort's offset c_f ~ N(0, B_f²) and each athlete's δ_af ~ N(0, s_f²)
+    are integrated out: the factor equals the log-density of all strokes of each feature under
+    N(μ, σ²I + s² [same athlete] + B² 11ᵀ) (SciPy), and the recorded shift is E[c + δ_a | y]
+    (Gaussian conditioning of the latent (c, δ_1, ..., δ_A))."""
     from numpyro.handlers import seed, substitute
     from scipy import stats
 
@@ -420,14 +421,18 @@ def test_offsets_integrated_out_are_the_multivariate_normal():
     log_p, shift = marginal(data, spec, mu_pair, tau, data.obs_filled())
     sigma = np.asarray(_noise_sd(data, tau))
     s = np.asarray(data.feature_level) * np.asarray(spec.discrepancy.athlete) * np.asarray(rho)
+    b = np.asarray(data.feature_level) * np.asarray(spec.discrepancy.cohort)
     ref, ref_shift = 0.0, np.zeros((2, nf))
-    for a in range(2):
-        for f in range(nf):
-            rows = (data.stroke_athlete == a) & data.mask[:, f]
-            r = data.obs[rows, f] - np.asarray(mu_pair)[data.stroke_pair[rows], f]
-            cov = sigma[f] ** 2 * np.eye(rows.sum()) + s[f] ** 2
-            ref += stats.multivariate_normal(np.zeros(rows.sum()), cov).logpdf(r)
-            ref_shift[a, f] = s[f] ** 2 * np.sum(np.linalg.solve(cov, r))
+    for f in range(nf):
+        rows = data.mask[:, f]
+        who = data.stroke_athlete[rows]
+        r = data.obs[rows, f] - np.asarray(mu_pair)[data.stroke_pair[rows], f]
+        Z = np.column_stack([np.ones(rows.sum()), who == 0, who == 1]).astype(float)
+        prior = np.diag([b[f] ** 2, s[f] ** 2, s[f] ** 2])
+        cov = sigma[f] ** 2 * np.eye(rows.sum()) + Z @ prior @ Z.T
+        ref += stats.multivariate_normal(np.zeros(rows.sum()), cov).logpdf(r)
+        latent = prior @ Z.T @ np.linalg.solve(cov, r)  # E[(c, δ_0, δ_1) | r]
+        ref_shift[:, f] = latent[0] + latent[1:]
     assert float(log_p) == pytest.approx(ref, rel=1e-10)
     np.testing.assert_allclose(np.asarray(shift), ref_shift, rtol=1e-9)
 
@@ -472,9 +477,9 @@ def test_generative_offsets_are_budget_sized_and_shared_per_athlete():
 def test_fit_records_the_offsets_scale_and_the_cohort_offset(recovery):
     _, _, _, fit = recovery
     post, prior = fit.tree["posterior"].to_dataset(), fit.tree["prior"].to_dataset()
-    for name in ("discrepancy_scale", "discrepancy_cohort_z"):
-        assert post[name].dims == prior[name].dims == ("chain", "draw", "feature")
-    assert "discrepancy_z" not in post  # integrated out, not sampled
+    name = "discrepancy_scale"
+    assert post[name].dims == prior[name].dims == ("chain", "draw", "feature")
+    assert "discrepancy_z" not in post and "discrepancy_cohort_z" not in post  # integrated out
     ident = fit.tree["identifiability"].to_dataset()
     assert set(np.unique(ident["verdict"].values)) <= {"identified", "weak", "prior", "fragile"}
     assert set(ident["parameter"].values) == set(PARAMS)

@@ -255,19 +255,19 @@ def test_prior_draws_are_the_models_prior_and_start_chains_at_block_medians():
     assert prior.values["noise"].shape == (2000, len(spec.features))
     assert "obs" not in prior.values and "mu_pair" not in prior.values
     for name in ("alpha", "recovery_blend", "thrust_scale", "alpha_scale", "noise",
-                 "discrepancy_scale", "discrepancy_cohort_z"):  # fmt: skip
+                 "discrepancy_scale"):  # fmt: skip
         x, y = (
             prior.values[name].reshape(2000, -1)[:, 0],
             np.asarray(full[name]).reshape(2000, -1)[:, 0],
         )
         assert stats.ks_2samp(x, y).pvalue > 1e-3, name
     # latent sites only, each with its map to the unconstrained space
-    # (the athletes' offsets are integrated out in a fit: not among them)
+    # (the cohort's and the athletes' offsets are integrated out in a fit: not among them)
     assert set(prior.transforms) == {
         "alpha_loc", "alpha_scale_w", "alpha_z", "recovery_blend_loc", "recovery_blend_scale",
         "recovery_blend_u", "thrust_scale_loc", "thrust_scale_scale", "thrust_scale_u", "noise",
         "drive_fraction_loc", "drive_fraction_scale_w", "drive_fraction_z", "beta_loc",
-        "beta_scale_w", "beta_z", "discrepancy_scale", "discrepancy_cohort_z",
+        "beta_scale_w", "beta_z", "discrepancy_scale",
     }  # fmt: skip
     init = prior.initial_params(chains=3)
     assert init["alpha_z"].shape == (3, 2) and init["noise"].shape == (3, len(spec.features))

@@ -408,19 +408,18 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
     and shared c_f = L_f b_f z_f, z_f ~ N(0, 1), with s_f = L_f a_f ρ_f, L_f the feature's
     typical value, a_f, b_f the budget's fractions and ρ_f ~ LogNormal(0, 0.5). What the
     simulator cannot say about a session (where the sensor sits, the day's drag, the athlete's
-    force curve) then widens the parameters it would otherwise bias. When conditioning, δ is
-    integrated out exactly (:func:`_offset_marginal`): sampled, each δ_af would be pinned by
-    the athlete's strokes to a thin ridge along the parameters it trades with, and NUTS would
-    crawl along it. The
-    recorded ``mu_pair`` then includes c and δ's conditional mean given the parameters.
+    force curve) then widens the parameters it would otherwise bias. When conditioning, c and
+    δ are integrated out exactly (:func:`_offset_marginal`): sampled, each δ_af would be pinned
+    by the athlete's strokes to a thin ridge along the parameters it trades with, and c would
+    trade with every population location; NUTS would crawl along both. The recorded
+    ``mu_pair`` then includes E[c + δ] given the parameters. Generating (``obs=None``), both
+    are drawn (``discrepancy_cohort_z``, ``discrepancy_z``).
     """
     values = param_values(spec, data.n_athletes)
     pair_values = {k: v[data.pair_athlete] for k, v in values.items()}
     basis = _basis_for(data, spec)
     mu_pair = _pair_features(pair_values, jnp.asarray(data.pair_rate), basis, spec)
     tau = _noise(data, spec)
-    if spec.discrepancy is not None:
-        mu_pair = mu_pair + _cohort_offset(data, spec)[None, :]
     # Materialise the pair predictions: without the barrier XLA fuses the features' last
     # operations into the per-stroke likelihood and recomputes them for every stroke.
     mu_pair = jax.lax.optimization_barrier(mu_pair)
@@ -429,8 +428,9 @@ def rowing_model(data: CohortData, spec: ModelSpec, obs=None):
         numpyro.factor("obs_marginal", log_p)
         numpyro.deterministic("mu_pair", mu_pair + delta[data.pair_athlete])
         return
-    if spec.discrepancy is not None:  # generative: draw each session's offsets
-        mu_pair = mu_pair + _athlete_offset(data, spec)[data.pair_athlete]
+    if spec.discrepancy is not None:  # generative: draw the cohort's and each athlete's offsets
+        offsets = _cohort_offset(data, spec)[None, :] + _athlete_offset(data, spec)
+        mu_pair = mu_pair + offsets[data.pair_athlete]
     numpyro.deterministic("mu_pair", mu_pair)
     lik = observation_model(data, spec, mu_pair, tau)
     with (
@@ -456,12 +456,16 @@ def _offset_sd(data: CohortData, spec: ModelSpec):
 
 
 def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
-    """log p(obs | μ, σ) with each athlete's offsets δ_af ~ N(0, s_f²) integrated out, and
-    E[δ | obs, μ, σ] [athlete, feature].
+    """log p(obs | μ, σ) with the cohort's offsets c_f ~ N(0, B_f²) and each athlete's
+    δ_af ~ N(0, s_f²) integrated out, and E[c + δ | obs, μ, σ] [athlete, feature].
 
-    An athlete's n strokes of feature f, residuals r_i = y_i − μ_i, are jointly normal with
-    covariance σ² I + s² 1 1ᵀ: log p = −½ [(Σr² − k (Σr)²) / σ² + (n − 1) log σ²
-    + log(σ² + n s²) + n log 2π] with k = s² / (σ² + n s²), and E[δ] = k Σr.
+    Given c, an athlete's n strokes of feature f, residuals r_i = y_i − μ_i − c, are jointly
+    normal with covariance σ² I + s² 1 1ᵀ: log p_a = −½ [(Σr² − k (Σr)²) / σ² + (n − 1) log σ²
+    + log(σ² + n s²) + n log 2π] with k = s² / (σ² + n s²), and E[δ | c] = k Σr. In c this is
+    log p_a(0) + c g_a − ½ c² h_a with g_a = Σr / (σ² + n s²), h_a = n / (σ² + n s²), so with
+    G = Σ_a g_a, H = Σ_a h_a: log p = Σ_a log p_a(0) + ½ G² B² / (1 + B² H)
+    − ½ log(1 + B² H), and E[c] = B² G / (1 + B² H). Sampled, c would trade with every
+    population location (a shift of all athletes' features either way) and mix slowly.
     """
     sigma2 = _noise_sd(data, tau)[None, :] ** 2
     s2 = _offset_sd(data, spec)[None, :] ** 2  # samples the offsets' scale factors
@@ -482,7 +486,12 @@ def _offset_marginal(data: CohortData, spec: ModelSpec, mu_pair, tau, obs):
         + n * jnp.log(2.0 * jnp.pi)
     )
     # an (athlete, feature) with no observed stroke contributes nothing
-    return jnp.sum(jnp.where(n > 0, log_p, 0.0)), k * s1
+    log_p = jnp.sum(jnp.where(n > 0, log_p, 0.0))
+    b2 = (jnp.asarray(data.feature_level) * jnp.asarray(spec.discrepancy.cohort)) ** 2
+    g, h = jnp.sum(s1 / denom, axis=0), jnp.sum(n / denom, axis=0)  # [feature]
+    log_p = log_p + jnp.sum(0.5 * g * g * b2 / (1.0 + b2 * h) - 0.5 * jnp.log1p(b2 * h))
+    c = b2 * g / (1.0 + b2 * h)
+    return log_p, c[None, :] + k * (s1 - n * c[None, :])
 
 
 @partial(jax.jit, static_argnums=3)
@@ -555,11 +564,10 @@ class PriorDraws:
 
 def _latent_prior(data: CohortData, spec: ModelSpec) -> None:
     """The fitted model's sample statements without the simulator or the likelihood (the
-    athletes' offsets are integrated out in the fit, so they are not among them)."""
+    cohort's and the athletes' offsets are integrated out in the fit: not among them)."""
     param_values(spec, data.n_athletes)
     _noise(data, spec)
     if spec.discrepancy is not None:
-        _cohort_offset(data, spec)
         _offset_sd(data, spec)
 
 

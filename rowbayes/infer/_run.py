@@ -98,7 +98,6 @@ def _dims(spec: ModelSpec) -> dict:
         "obs": ["stroke", "feature"],
         "noise": ["feature"],
         "mu_pair": ["pair", "feature"],
-        "discrepancy_cohort_z": ["feature"],
         "discrepancy_scale": ["feature"],
         "discrepancy_z": ["athlete", "feature"],
     }
