@@ -274,7 +274,7 @@ def divergence_rate_bound(n_divergent: int, n: int, confidence: float = 0.99) ->
 
 def test_seed_style_cohort_fits_without_divergences():
     """The four corners of the seed cohort's design (pipeline features of mock-real sessions:
-    blend 0 and 1 by α 1.2 and 3.4) with the shipped config (centred blend and thrust scale)
+    blend 0 and 1 by α 1.2 and 3.4) with the shipped config as it ships
     sample without divergences: their rate is below 1 % at 99 % confidence (no divergence in
     the 800 transitions bounds it at 0.57 %, one at 0.83 %; two fail). (Whether the gate passes
     is measured on the whole 36-athlete cohort by the benchmark.)"""

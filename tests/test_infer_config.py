@@ -305,3 +305,16 @@ def test_discrepancy_is_optional_and_round_trips():
     hash(spec)  # a static jit argument
     del d["likelihood"]["discrepancy"]
     assert parse_model_spec(d).discrepancy is None
+
+
+def test_prior_sd_is_the_athlete_values_spread_on_the_sampling_scale():
+    """loc + scale·z, loc ~ N(m, 0.5²), scale ~ HalfNormal(0.5): variance 0.5² + 0.5²."""
+    spec = load_model_spec(MODELS[0].parent / "seed_hull_imu.toml")
+    assert spec.param("alpha").prior_sd == pytest.approx(np.sqrt(0.5), rel=1e-12)
+    rng = np.random.default_rng(0)
+    n = 200_000
+    u = rng.normal(0.8, 0.5, n) + np.abs(rng.normal(0.0, 0.5, n)) * rng.normal(size=n)
+    assert u.std() == pytest.approx(spec.param("alpha").prior_sd, rel=0.01)  # MC se ≈ 0.2 %
+    fixed = dataclasses.replace(spec.param("alpha"), level="fixed", loc=None, value=2.0)
+    with pytest.raises(ValueError, match="fixed"):
+        fixed.prior_sd

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,15 @@ class ParamSpec:
     scale_prior: float | None = None
     value: float | None = None
     centered: bool = False
+
+    @property
+    def prior_sd(self) -> float:
+        """Prior sd of one athlete's value on the transformed scale: loc + scale·z with
+        scale ~ HalfNormal(scale_prior) has variance loc_sd² + scale_prior² (a pooled value:
+        loc_sd). Not defined for a fixed parameter."""
+        if self.loc is None:
+            raise ValueError(f"{self.name} is fixed: it has no prior")
+        return math.hypot(self.loc.scale, self.scale_prior or 0.0)
 
 
 @dataclass(frozen=True)

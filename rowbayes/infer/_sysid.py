@@ -73,7 +73,7 @@ def fit_sysid(
     names = tuple(p.name for p in inferred)
     fixed = {p.name: p.value for p in spec.parameters if p.level == "fixed"}
     loc = np.array([p.loc.loc for p in inferred])
-    sd = np.array([np.hypot(p.loc.scale, p.scale_prior or 0.0) for p in inferred])
+    sd = np.array([p.prior_sd for p in inferred])
     lo, hi = loc - 2 * sd, loc + 2 * sd
     transforms = [p.transform for p in inferred]
     scale = jnp.asarray(data.feature_scale)

@@ -82,7 +82,7 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
     names = [p.name for p in athlete]
     draws = np.stack([u[n] for n in names], axis=-1)  # [draw, athlete, param]
     sd = draws.std(axis=0)
-    prior_sd = np.array([np.hypot(p.loc.scale, p.scale_prior) for p in athlete])
+    prior_sd = np.array([p.prior_sd for p in athlete])
     pop_sd = _population_sd(post, athlete)
     shift, signal, strongest = _budget_shift(post, data, spec, athlete, draws, prior_sd)
 

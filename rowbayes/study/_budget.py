@@ -62,7 +62,7 @@ def _population_draws(spec: ModelSpec, base, rng, n: int) -> dict:
     for p in spec.parameters:
         if p.level == "fixed":
             continue
-        sd = np.hypot(p.loc.scale, p.scale_prior or 0.0)
+        sd = p.prior_sd
         u = p.loc.loc + sd * rng.standard_normal(n)
         v = np.asarray(to_natural(p.transform, u))
         if p.name == "thrust_scale":
