@@ -874,6 +874,7 @@ def _parser() -> argparse.ArgumentParser:
         _add_fit,
         _add_rank,
         _add_lineup,
+        _add_design,
         _add_demo,
     ):
         add(sub)
@@ -1230,6 +1231,193 @@ def _add_lineup(sub) -> None:
     )
     _add_output(r, "existing outputs")
     r.set_defaults(func=_cmd_lineup)
+
+
+def _int_list(low: int, high: int | None = None):
+    one = _int_at_least(low, high)
+    return lambda text: [one(t) for t in text.split(",")]
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        values = [float(t) for t in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+    if not all(v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be positive")
+    return values
+
+
+def _design_inputs(args):
+    """The config and the design table of a `rowbayes design` command, checked."""
+    from .infer import load_model_spec
+
+    spec = load_model_spec(args.model)
+    table, _ = _fit_inputs([args.table], Path(args.out), ["stroke_rate_spm"])
+    return spec, table
+
+
+def _cmd_design(args) -> int:
+    from . import study
+
+    spec, table = _design_inputs(args)
+    run = {
+        "identifiability": study.identifiability_study,
+        "sbc": study.sbc_study,
+        "protocol": study.protocol_study,
+    }[args.study]
+    options = {k: v for k, v in vars(args).items() if k not in _DESIGN_COMMON}
+    settings = {"model": spec.as_dict(), "table": str(args.table), **options}
+    folder = study.StudyFolder(args.out, args.study, settings, force=args.force)
+    summary = run(spec, table, folder, progress=not args.quiet, **options)
+    print(summary)
+    print(f"wrote {folder.path}/ (summary.md, summary.json and tables)", file=sys.stderr)
+    return 0
+
+
+#: Arguments of every `rowbayes design` study that are not the study's own options.
+_DESIGN_COMMON = ("func", "command", "study", "model", "table", "out", "force", "quiet")
+
+
+def _add_design(sub) -> None:
+    d = sub.add_parser(
+        "design",
+        help="identifiability, calibration and protocol studies of a model config",
+        description="Studies of what a model config and its sensors can tell, before (or "
+        "beside) a fit: `identifiability` (Fisher information, profiles and verdicts per "
+        "sensor set), `sbc` (simulation-based calibration of the config as it ships) and "
+        "`protocol` (posterior sd, P(correct top k) and information gain for the protocols a "
+        "coach can choose). Each writes tables, plots, summary.md and summary.json to --out; "
+        "run again with the same settings, a study resumes its finished work.",
+    )
+    kinds = d.add_subparsers(dest="study", required=True)
+    helps = {
+        "identifiability": "what each sensor set identifies: Fisher information, eigen-analysis, "
+        "profile likelihoods of alpha and beta, the error budget's leverage, verdicts",
+        "sbc": "simulation-based calibration: ranks, coverage at several levels, z-scores and "
+        "contraction over prior draws",
+        "protocol": "expected posterior sd, P(correct top k) and information gain for stroke "
+        "counts, rate steps, sensor sets, noise levels and sessions",
+    }
+    parsers = {}
+    for kind, text in helps.items():
+        p = kinds.add_parser(kind, help=text, description=text[0].upper() + text[1:] + ".")
+        p.add_argument("--model", required=True, metavar="CONFIG", help="model config (.toml)")
+        p.add_argument(
+            "--table",
+            required=True,
+            metavar="FEATURES",
+            help="a features table (from `rowbayes analyze`) whose athletes, stroke rates and "
+            "feature spreads set the design, e.g. data/seed_cohort_features.csv",
+        )
+        p.add_argument("--seed", type=_int_at_least(0), default=0, help="random seed (0)")
+        p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+        p.add_argument(
+            "--force", action="store_true", help="replace a folder holding another study"
+        )
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.set_defaults(func=_cmd_design)
+        parsers[kind] = p
+    for kind in ("identifiability", "protocol"):
+        parsers[kind].add_argument(
+            "--sensors",
+            default=None,
+            metavar="SETS",
+            help="comma-separated sensor sets: config (the model's own features), hull_imu, "
+            "hull_imu_gps, hull_imu_gps_power, phone_gps (default: config and every set the "
+            "table has the columns of)",
+        )
+    s = parsers["sbc"]
+    s.add_argument("--replicates", type=_int_at_least(1), default=100, help="replicates (100)")
+    s.add_argument(
+        "--athletes",
+        type=_int_at_least(1),
+        default=None,
+        metavar="N",
+        help="the table's first N athletes (default: all)",
+    )
+    s.add_argument(
+        "--strokes",
+        type=_int_at_least(1),
+        default=None,
+        metavar="N",
+        help="each athlete's first N strokes (default: all)",
+    )
+    s.add_argument("--chains", type=_int_at_least(1), default=2, help="chains per replicate (2)")
+    s.add_argument("--draws", type=_int_at_least(10), default=100, help="draws per chain (100)")
+    s.add_argument("--warmup", type=_int_at_least(10), default=150, help="warmup per chain (150)")
+    s.add_argument(
+        "--chunk",
+        type=_int_at_least(1),
+        default=8,
+        help="replicates per unit of work, vectorized together (8)",
+    )
+    s.add_argument(
+        "--backend",
+        choices=("vmap", "processes", "dask"),
+        default="vmap",
+        help="in-process (vmap, default), local processes, or Dask distributed",
+    )
+    s.add_argument(
+        "--workers", type=_int_at_least(1), default=2, help="processes or LocalCluster workers (2)"
+    )
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="an existing Dask scheduler (tcp://host:8786); implies --backend dask",
+    )
+    s.add_argument(
+        "--through-pipeline",
+        action="store_true",
+        help="simulate each replicate's sessions as IMU recordings with field "
+        "corruption and analyze them, instead of drawing features from the model",
+    )
+    p = parsers["protocol"]
+    p.add_argument(
+        "--strokes-per-athlete",
+        type=_int_list(2, 10_000),
+        default=[10, 20, 50, 100, 200],
+        metavar="N,...",
+        help="stroke counts per athlete (10,20,50,100,200)",
+    )
+    p.add_argument(
+        "--rates",
+        default="one",
+        metavar="SPM[,SPM...][;...]",
+        help="rate protocols: 'one' (the table's rates) and/or semicolon-separated "
+        "rate steps, e.g. 'one;20,24,28,32' (strokes split evenly across the steps)",
+    )
+    p.add_argument(
+        "--noise",
+        type=_float_list,
+        default=[1.0],
+        metavar="F,...",
+        help="sensor noise factors on the table's stroke noise (1)",
+    )
+    p.add_argument(
+        "--sessions",
+        type=_int_list(1, 100),
+        default=[1],
+        metavar="N,...",
+        help="sessions per athlete, each with its own offsets (1)",
+    )
+    p.add_argument(
+        "--top", type=_int_at_least(1), default=3, metavar="K", help="the k of P(correct top k) (3)"
+    )
+    p.add_argument(
+        "--target",
+        type=float,
+        default=0.9,
+        metavar="P",
+        help="P(correct top k) the smallest protocol must reach (0.9)",
+    )
+    p.add_argument(
+        "--replicates",
+        type=_int_at_least(10),
+        default=400,
+        help="simulated cohorts per protocol (400)",
+    )
 
 
 def _add_demo(sub) -> None:

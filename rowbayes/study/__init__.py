@@ -1,12 +1,17 @@
-"""Studies on the model rather than on data: simulation-based calibration, error budget,
-coverage on cohorts with known truth."""
+"""Studies on the model rather than on data: identifiability, simulation-based calibration,
+protocol design, error budget, coverage on cohorts with known truth."""
 
 from ._budget import NUISANCES as NUISANCES
 from ._budget import simulator_budget as simulator_budget
 from ._coverage import FLAGGED as FLAGGED
 from ._coverage import truth_coverage as truth_coverage
+from ._folder import StudyFolder as StudyFolder
+from ._identify import SENSOR_SETS as SENSOR_SETS
+from ._identify import identifiability_study as identifiability_study
+from ._protocol import protocol_study as protocol_study
 from ._sbc import SBCResult as SBCResult
 from ._sbc import binomial_range as binomial_range
 from ._sbc import interval_coverage as interval_coverage
 from ._sbc import rank_uniformity as rank_uniformity
 from ._sbc import sbc as sbc
+from ._sbc import sbc_study as sbc_study

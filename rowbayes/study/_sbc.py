@@ -157,3 +157,7 @@ def interval_coverage(result: SBCResult) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(out)
+
+
+def sbc_study(spec, table, folder, *, progress=True, **options):
+    raise NotImplementedError  # placeholder on the branch: being written
