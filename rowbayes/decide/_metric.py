@@ -38,6 +38,9 @@ __all__ = [
     "athlete_values",
     "chunked",
     "CHUNK",
+    "reference_stroke",
+    "reference_rate",
+    "seconds_lost",
 ]
 
 RACE_DISTANCE = 2000.0  # [m]
@@ -248,7 +251,7 @@ def _simulated(post, spec: ModelSpec, metric: str, rate_spm, source):
     thrust = _reference_thrust(post, spec)
     v, v_clean, w_dist, valid = _reference_strokes(values, rate, thrust, spec)
     out = {
-        "seconds_lost": RACE_DISTANCE / v - RACE_DISTANCE / v_clean,
+        "seconds_lost": seconds_lost(v, v_clean),
         "w_dist_per_m": w_dist,
         "speed": v,
     }[metric]
@@ -325,16 +328,26 @@ def _reference_strokes(values: dict, rate: float, thrust: float, spec: ModelSpec
 
 @partial(jax.jit, static_argnums=3)
 def _stroke_chunk(values: dict, rate, thrust, spec: ModelSpec):
+    return jax.vmap(lambda vals: reference_stroke(vals, rate, thrust, spec))(values)
+
+
+def reference_stroke(values: dict, rate, thrust, spec: ModelSpec):
+    """One athlete's steady stroke at the reference condition (``rate`` [strokes/min], thrust
+    scale ``thrust``; ``values``: the other parameters, natural scale, as the model builds its
+    Params): its mean speed [m/s], the same stroke's with α = β = 0, its disturbance work per
+    metre [J/m] and whether both solves held. Differentiable in ``values``."""
     grid = {"n_drive": spec.n_drive, "n_recovery": spec.n_recovery}
+    q = params_at({**values, "thrust_scale": thrust}, rate, spec)
+    kin = kinematics(q, **grid)  # pitch does not depend on drag: shared by both strokes
+    st = steady_state(q, kinematics=kin, **grid)
+    clean = steady_state(replace(q, alpha=0.0, beta=0.0), kinematics=kin, **grid)
+    return st.v_mean, clean.v_mean, st.disturbance_per_distance, st.valid & clean.valid
 
-    def one(vals):  # one athlete-draw, its Params built as the model builds them
-        q = params_at({**vals, "thrust_scale": thrust}, rate, spec)
-        kin = kinematics(q, **grid)  # pitch does not depend on drag: shared by both strokes
-        st = steady_state(q, kinematics=kin, **grid)
-        clean = steady_state(replace(q, alpha=0.0, beta=0.0), kinematics=kin, **grid)
-        return st.v_mean, clean.v_mean, st.disturbance_per_distance, st.valid & clean.valid
 
-    return jax.vmap(one)(values)
+def seconds_lost(v, v_clean):
+    """Seconds lost per 2000 m to disturbance from a stroke's mean speed and the same stroke's
+    with α = β = 0 [m/s]."""
+    return RACE_DISTANCE / v - RACE_DISTANCE / v_clean
 
 
 def athlete_dri(tree, features: pd.DataFrame | None = None):

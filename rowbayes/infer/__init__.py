@@ -38,4 +38,6 @@ from ._sysid import SysIdEstimate as SysIdEstimate
 from ._sysid import fit_sysid as fit_sysid
 from ._verdict import ERROR_BUDGET as ERROR_BUDGET
 from ._verdict import VERDICTS as VERDICTS
+from ._verdict import feature_jacobians as feature_jacobians
 from ._verdict import identifiability as identifiability
+from ._verdict import verdict as verdict

@@ -31,7 +31,7 @@ import pandas as pd
 from ._config import ModelSpec
 from ._model import CohortData, _basis_for, _forward, _inverse, predict_features
 
-__all__ = ["VERDICTS", "ERROR_BUDGET", "identifiability"]
+__all__ = ["VERDICTS", "ERROR_BUDGET", "identifiability", "feature_jacobians", "verdict"]
 
 VERDICTS = ("identified", "weak", "prior", "fragile")
 
@@ -93,8 +93,8 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
             ratio = sd[a, i] / prior_sd[i]
             pop = sd[a, i] / pop_sd[i] if pop_sd[i] > 0 else np.nan
             feature = data.features[strongest[a, i]]
-            verdict, reason = _verdict(ratio, pop, shift[a, i], signal[a, i], feature)
-            rows.append((p.name, aid, verdict, ratio, pop, shift[a, i], signal[a, i], reason))
+            v, reason = verdict(ratio, pop, shift[a, i], signal[a, i], feature)
+            rows.append((p.name, aid, v, ratio, pop, shift[a, i], signal[a, i], reason))
     return pd.DataFrame(rows, columns=_COLUMNS)
 
 
@@ -110,7 +110,10 @@ _COLUMNS = [
 ]
 
 
-def _verdict(ratio: float, pop: float, shift: float, signal: float, feature: str):
+def verdict(ratio: float, pop: float, shift: float, signal: float, feature: str):
+    """(verdict, reason) from a posterior sd over the prior's (``ratio``) and the population's
+    (``pop``, NaN when unknown), the budget's ``shift`` and ``signal`` (see
+    :func:`identifiability`) and the most telling ``feature``."""
     if shift > 1.0:
         return "fragile", (
             f"a feature bias within the error budget moves it {shift:.1f} posterior sd"
@@ -196,18 +199,29 @@ def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws, prior
 def _jacobians(mean_u, data, spec, athlete, fixed, basis) -> np.ndarray:
     """∂ features / ∂ u at each pair's athlete's posterior mean [pair, feature, param]."""
     u_pair = jnp.asarray(mean_u[data.pair_athlete])
-    return np.asarray(
-        _pair_jacobians(u_pair, jnp.asarray(data.pair_rate), basis, spec, athlete, fixed)
-    )
+    rates = jnp.asarray(data.pair_rate)
+    return np.asarray(feature_jacobians(u_pair, rates, basis, spec, athlete, fixed)[1])
 
 
 @partial(jax.jit, static_argnums=(3, 4))
-def _pair_jacobians(u_pair, rates, basis, spec, athlete, fixed):
+def feature_jacobians(u, rates, basis, spec: ModelSpec, athlete: tuple, fixed: dict):
+    """The simulator's features and their Jacobian at points of the per-athlete parameters.
+
+    ``u`` [point, param]: values of the ``athlete`` ParamSpecs on their sampling scale (log α,
+    not α); ``rates`` [point]: stroke rates [strokes/min]; ``basis``: each point's kinematics
+    basis or None (kinematics solved from the parameters); ``fixed``: natural-scale values of
+    the other parameters. Returns ``(mu [point, feature], J [point, feature, param])`` with
+    J = ∂ mu / ∂ u.
+    """
+
     def features(u, rate, b):
         values = {p.name: _inverse(p.transform, u[i]) for i, p in enumerate(athlete)}
-        return predict_features(values | fixed, rate, spec, b)
+        f = predict_features(values | fixed, rate, spec, b)
+        return f, f
 
-    jac = jax.jacfwd(features)
+    jac = jax.jacfwd(features, has_aux=True)
     if basis is None:
-        return jax.vmap(lambda u, r: jac(u, r, None))(u_pair, rates)
-    return jax.vmap(jac)(u_pair, rates, basis)
+        J, mu = jax.vmap(lambda u, r: jac(u, r, None))(u, rates)
+    else:
+        J, mu = jax.vmap(jac)(u, rates, basis)
+    return mu, J

@@ -1,5 +1,432 @@
-"""Protocol design (placeholder on the branch: being written)."""
+"""`rowbayes design protocol`: what a protocol a coach can choose would settle, before it is
+rowed.
+
+A protocol is a sensor set, stroke rates (one rate, or rate steps with the strokes split
+evenly), strokes per athlete per session, a sensor noise factor (on the design table's stroke
+noise) and a number of sessions (each with its own offsets: the sensors remounted, another
+day's drag). For each, over ``replicates`` cohorts drawn from the config's hierarchical prior
+(the design table's number of athletes), with the linearised model of
+:mod:`rowbayes.study._local`:
+
+- the expected posterior sd of each per-athlete parameter (Laplace) over the prior's, and of
+  the ranking metric (seconds lost per 2000 m at the reference rate and thrust, by the delta
+  method) [s];
+- P(correct top k): the chance that the k athletes whose metric is best at their posterior
+  mean parameters are the true top k. Each athlete's posterior mean is the linear-Gaussian
+  one, m = μ₀ + Σ (F (u − μ₀) + w) with w ~ N(0, F) (the data's score): shrunk to the prior
+  where the data say little, so a prior-dominated metric ranks at chance, as in a fit;
+- the expected information gain about one athlete's parameters [nats], bracketed by the
+  prior-contrastive lower bound and the nested Monte Carlo upper bound (Foster et al. 2020)
+  with the exact likelihood of the per-rate mean features (not linearised), and the Laplace
+  value ½ log det(I + P⁻¹ F) beside them.
+
+The answer a coach asks for comes last: per sensor set, the smallest protocol (fewest strokes
+per athlete over all sessions) whose P(correct top k) reaches the target, with its Monte Carlo
+error; or that none in the grid does. The population's own learning in a hierarchical fit is
+left out (each athlete against the prior), which makes these numbers a little pessimistic
+about well-measured parameters and not about prior-dominated ones.
+
+Rate steps gain because the fitted model gives each athlete one offset per feature for the
+whole session, at every rate: differences between rates are then free of it. How much of the
+error budget's offsets change with the rate was not measured; where they do, the steps gain
+less than these numbers say, and the summary says so.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from scipy.special import logsumexp
+
+from .._errors import InputError
+from ..decide import reference_rate, reference_stroke, seconds_lost
+from ..infer import ModelSpec, to_natural
+from ._local import LocalModel, fisher, local_model, posterior_cov, sensor_sets
+
+__all__ = ["protocol_study", "parse_rates"]
+
+#: Outer and inner draws of the information-gain bounds (the lower bound cannot exceed
+#: log(inner + 1) nats).
+_EIG_OUTER, _EIG_INNER = 256, 1023
 
 
-def protocol_study(spec, table, folder, *, progress=True, **options):
-    raise NotImplementedError
+def parse_rates(text: str, table: pd.DataFrame) -> list[tuple[float, ...]]:
+    """Rate protocols from ``--rates``: ``one`` is the design table's median stroke rate;
+    otherwise comma-separated rates [strokes/min]; protocols separated by ``;``."""
+    out = []
+    for item in text.split(";"):
+        item = item.strip()
+        if item == "one":
+            rate = pd.to_numeric(table["stroke_rate_spm"], errors="coerce").median()
+            out.append((round(float(rate), 1),))
+            continue
+        try:
+            rates = tuple(float(r) for r in item.split(","))
+        except ValueError:
+            raise InputError(
+                f"--rates: {item!r} is not 'one' or comma-separated stroke rates",
+                fix="e.g. --rates 'one;20,24,28,32'",
+            ) from None
+        out.append(rates)
+    return out
+
+
+def protocol_study(
+    spec: ModelSpec,
+    table: pd.DataFrame,
+    folder,
+    *,
+    progress: bool = True,
+    sensors: str | None = None,
+    strokes_per_athlete=(10, 20, 50, 100, 200),
+    rates: str = "one",
+    noise=(1.0,),
+    sessions=(1,),
+    top: int = 3,
+    target: float = 0.9,
+    replicates: int = 400,
+    seed: int = 0,
+) -> str:
+    """Run the study (module docstring) into ``folder`` and return its Markdown summary.
+    Writes ``protocols.csv`` (one row per protocol), ``smallest.csv``, ``summary.json``,
+    ``summary.md`` and ``p_top_k.png``."""
+    sets = sensor_sets(spec, table, sensors)
+    rate_sets = parse_rates(rates, table)
+    for rs in rate_sets:
+        for r in rs:
+            reference_rate(spec, r)  # an InputError for a rate the simulator cannot row
+    n_athletes = table["athlete_id"].astype(str).nunique()
+    if top >= n_athletes:
+        raise InputError(
+            f"--top {top}: the design table has {n_athletes} athletes",
+            fix=f"use a k below {n_athletes}",
+        )
+    if not 0 < target < 1:
+        raise InputError(f"--target {target:g} is not a probability", fix="e.g. --target 0.9")
+    model = local_model(spec, table, [f for feats in sets.values() for f in feats])
+    rng = np.random.default_rng(seed)
+    u = _cohorts(model, rng, replicates, n_athletes)  # [replicate, athlete, param]
+    flat = u.reshape(-1, u.shape[-1])
+    all_rates = sorted({r for rs in rate_sets for r in rs})
+    mu, J = {}, {}
+    for r in all_rates:
+        mu[r], J[r] = model.at(flat, np.full(len(flat), r))
+    metric, grad = _metric(model, flat)
+    ok = (
+        np.isfinite(metric)
+        & np.isfinite(grad).all(-1)
+        & np.all([np.isfinite(J[r]).all((1, 2)) for r in all_rates], axis=0)
+    ).reshape(replicates, n_athletes)
+    keep = ok.all(axis=1)  # cohorts whose every athlete's strokes solved
+    z_w = rng.standard_normal(u.shape)  # common random numbers for every protocol
+    eig_pool = rng.permutation(len(flat))[: _EIG_OUTER + _EIG_INNER]
+    eig_noise = (  # ε per (feature, rate) and ζ per feature of the outer draws' data
+        rng.standard_normal((_EIG_OUTER, len(model.features), max(map(len, rate_sets)))),
+        rng.standard_normal((_EIG_OUTER, len(model.features))),
+    )
+
+    grid = list(itertools.product(sets.items(), rate_sets, strokes_per_athlete, noise, sessions))
+    rows = []
+    bar = _progress(len(grid), progress)
+    for (set_name, feats), rs, n, factor, n_sessions in grid:
+        idx = model.select(feats)
+        counts = np.full(len(rs), n / len(rs))
+        jac = np.stack([J[r][:, idx] for r in rs], axis=1)  # [point, rate, feature, param]
+        sigma = factor * model.sigma[idx]
+        info = fisher(jac, counts, sigma, model.offset[idx], n_sessions)
+        cov = posterior_cov(info, model.prior_sd)
+        sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
+        metric_sd = np.sqrt(np.einsum("np,npq,nq->n", grad, cov, grad))
+        p, se = _p_top_k(model, u, metric, info, cov, z_w, keep, top)
+        lower, lower_se, upper, upper_se = _eig_bounds(
+            model, mu, rs, idx, counts, sigma, n_sessions, eig_pool, eig_noise
+        )
+        laplace = (
+            0.5
+            * np.linalg.slogdet(
+                info * np.multiply.outer(*[model.prior_sd] * 2) + np.eye(len(model.prior_sd))
+            )[1]
+        )
+        good = ok.ravel()
+        row = {
+            "sensors": set_name,
+            "rates": ",".join(f"{r:g}" for r in rs),
+            "strokes": int(n),
+            "noise": float(factor),
+            "sessions": int(n_sessions),
+            "strokes_total": int(n * n_sessions),
+        }
+        row |= {
+            f"sd_ratio_{name}": float(np.median(sd[good, i] / model.prior_sd[i]))
+            for i, name in enumerate(model.names)
+        }
+        row |= {
+            "metric_sd_s": float(np.median(metric_sd[good])),
+            "metric_spread_s": float(np.median(np.std(metric.reshape(u.shape[:2])[keep], axis=1))),
+            "p_top_k": p,
+            "p_top_k_se": se,
+            "eig_lower_nats": lower,
+            "eig_lower_se": lower_se,
+            "eig_upper_nats": upper,
+            "eig_upper_se": upper_se,
+            "eig_laplace_nats": float(np.median(laplace[good])),
+        }
+        rows.append(row)
+        bar.update(1)
+    bar.close()
+    result = pd.DataFrame(rows)
+    smallest = _smallest(result, target)
+    folder.write_table("protocols.csv", result)
+    folder.write_table("smallest.csv", smallest)
+    _plot(result, top, target, folder)
+    chance = 1.0 / _n_choose_k(n_athletes, top)
+    summary = {
+        "study": "protocol",
+        "athletes": n_athletes,
+        "top_k": top,
+        "target": target,
+        "cohorts": int(keep.sum()),
+        "chance": chance,
+        "protocols": result.to_dict(orient="records"),
+        "smallest": smallest.to_dict(orient="records"),
+    }
+    folder.write_json("summary.json", summary)
+    text = _markdown(result, smallest, n_athletes, top, target, int(keep.sum()), chance, model)
+    folder.write_text("summary.md", text)
+    return text
+
+
+def _progress(total: int, on: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="protocols", disable=not on, leave=False)
+
+
+def _cohorts(model: LocalModel, rng, replicates: int, n: int) -> np.ndarray:
+    """Cohorts from the config's hierarchical prior: per parameter a population location
+    ~ N(loc), spread scale_min + |N(0, scale_prior)|, athletes ~ N(location, spread), on the
+    sampling scale [replicate, athlete, param]."""
+    out = np.empty((replicates, n, len(model.athlete)))
+    for i, p in enumerate(model.athlete):
+        loc = p.loc.loc + p.loc.scale * rng.standard_normal(replicates)
+        spread = p.scale_min + np.abs(p.scale_prior * rng.standard_normal(replicates))
+        out[:, :, i] = loc[:, None] + spread[:, None] * rng.standard_normal((replicates, n))
+    return out
+
+
+def _metric(model: LocalModel, u: np.ndarray, grad: bool = True):
+    """Seconds lost per 2000 m [point] at the reference rate and the prior median thrust
+    scale (NaN where a solve failed), and with ``grad`` its gradient with respect to u
+    [point, param]."""
+    fn = _metric_fn(model.spec, model.athlete, tuple(sorted(model.fixed.items())), grad)
+    out = [fn(jnp.asarray(u[i : i + 256])) for i in range(0, len(u), 256)]
+    values = np.concatenate([np.where(np.asarray(ok), np.asarray(s), np.nan) for s, ok, _ in out])
+    if not grad:
+        return values
+    return values, np.concatenate([np.asarray(g) for _, _, g in out])
+
+
+@functools.cache
+def _metric_fn(spec: ModelSpec, athlete: tuple, fixed: tuple, grad: bool):
+    rate, thrust = reference_rate(spec), _prior_thrust(spec)
+    fixed = {k: v for k, v in fixed if k != "thrust_scale"}
+
+    def one(x):
+        values = {p.name: to_natural(p.transform, x[i]) for i, p in enumerate(athlete)}
+        values = {k: v for k, v in values.items() if k != "thrust_scale"} | fixed
+        v, v_clean, _, valid = reference_stroke(values, rate, thrust, spec)
+        s = seconds_lost(v, v_clean)
+        return s, (s, valid)
+
+    if grad:
+        jac = jax.jacfwd(one, has_aux=True)
+        return jax.jit(jax.vmap(lambda x: (lambda g, aux: (*aux, g))(*jac(x))))
+    return jax.jit(jax.vmap(lambda x: (*one(x)[1], None)))
+
+
+def _prior_thrust(spec: ModelSpec) -> float:
+    for p in spec.parameters:
+        if p.name == "thrust_scale":
+            return float(p.value if p.level == "fixed" else to_natural(p.transform, p.loc.loc))
+    return 1.0
+
+
+def _p_top_k(model, u, metric, info, cov, z_w, keep, k: int):
+    """P(the k best posterior-mean metrics are the true k best) over the cohorts ``keep``,
+    and its binomial standard error (module docstring: the linear-Gaussian posterior mean)."""
+    shape = u.shape
+    mu0 = model.prior_mean()
+    flat_u = u.reshape(-1, shape[-1])
+    vals, vecs = np.linalg.eigh(info)
+    root = vecs * np.sqrt(np.maximum(vals, 0.0))[:, None, :]  # F = root rootᵀ
+    w = np.einsum("npq,nq->np", root, z_w.reshape(-1, shape[-1]))
+    m = mu0 + np.einsum("npq,nq->np", cov, np.einsum("npq,nq->np", info, flat_u - mu0) + w)
+    estimate = _metric(model, m, grad=False)  # the metric at the posterior mean
+    truth = metric.reshape(shape[:2])[keep]
+    est = np.nan_to_num(estimate.reshape(shape[:2])[keep], nan=np.inf)
+    best_true = np.sort(np.argsort(truth, axis=1)[:, :k], axis=1)
+    best_est = np.sort(np.argsort(est, axis=1)[:, :k], axis=1)
+    hit = np.all(best_true == best_est, axis=1)
+    p = float(hit.mean())
+    return p, float(np.sqrt(max(p * (1 - p), 1.0 / len(hit)) / len(hit)))
+
+
+def _eig_bounds(model, mu, rates, idx, counts, sigma, sessions, pool, noise):
+    """Prior-contrastive lower and nested Monte Carlo upper bounds on the expected
+    information gain about one athlete's parameters [nats], each with its Monte Carlo
+    standard error. The data: each session's per-rate mean features ~ N(μ(u), C_f); the
+    average of ``sessions`` sessions has C_f / sessions. ``noise``: (ε [outer, feature, rate],
+    ζ [outer, feature]) standard normals, y = μ + D^½ ε + s ζ 1."""
+    outer, inner = pool[:_EIG_OUTER], pool[_EIG_OUTER:]
+    means = np.stack([mu[r][:, idx] for r in rates], axis=-1)  # [point, feature, rate]
+    d_inv = sessions * counts[None, :] / sigma[:, None] ** 2  # [feature, rate]
+    s2 = model.offset[idx] ** 2 / sessions
+    k = s2 / (1.0 + s2 * d_inv.sum(axis=1))  # [feature]
+    eps, zeta = noise[0][:, idx, : len(rates)], noise[1][:, idx]
+    y = means[outer] + eps / np.sqrt(d_inv)[None] + (np.sqrt(s2) * zeta)[:, :, None]
+    ll_own = -0.5 * _quad(y - means[outer], d_inv, k)  # [outer]
+    ll = -0.5 * _quad(y[:, None] - means[inner][None], d_inv, k)  # [outer, inner]
+    ll = np.where(np.isfinite(ll), ll, -np.inf)
+    both = np.concatenate([ll_own[:, None], ll], axis=1)
+    lower = ll_own - logsumexp(both, axis=1) + np.log(len(inner) + 1)
+    upper = ll_own - logsumexp(ll, axis=1) + np.log(len(inner))
+    good = np.isfinite(lower) & np.isfinite(upper)
+    lo, up = lower[good], upper[good]
+    n = max(len(lo), 1)
+    return (
+        float(lo.mean()),
+        float(lo.std() / np.sqrt(n)),
+        float(up.mean()),
+        float(up.std() / np.sqrt(n)),
+    )
+
+
+def _quad(x, d_inv, k):
+    """xᵀ C⁻¹ x summed over features for x [..., feature, rate] (Sherman–Morrison)."""
+    a = np.sum(d_inv * x**2, axis=-1) - k * np.sum(d_inv * x, axis=-1) ** 2
+    return a.sum(axis=-1)
+
+
+def _n_choose_k(n: int, k: int) -> int:
+    from math import comb
+
+    return comb(n, k)
+
+
+def _smallest(result: pd.DataFrame, target: float) -> pd.DataFrame:
+    """Per sensor set: the protocol with the fewest strokes per athlete (over all sessions)
+    whose P(correct top k) reaches ``target`` (ties: the lower noise factor is not assumed,
+    the first in the grid), or a row saying none does."""
+    rows = []
+    for s, g in result.groupby("sensors", sort=False):
+        ok = g[g["p_top_k"] >= target].sort_values(
+            ["strokes_total", "p_top_k"], ascending=[True, False]
+        )
+        if ok.empty:
+            best = g.sort_values("p_top_k", ascending=False).iloc[0]
+            rows.append({"sensors": s, "reached": False} | best.drop("sensors").to_dict())
+        else:
+            rows.append({"sensors": s, "reached": True} | ok.iloc[0].drop("sensors").to_dict())
+    return pd.DataFrame(rows)
+
+
+def _plot(result: pd.DataFrame, top: int, target: float, folder) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    for (s, r, f, n), g in result.groupby(["sensors", "rates", "noise", "sessions"], sort=False):
+        g = g.sort_values("strokes")
+        label = f"{s}, rates {r}" + (f", noise ×{f:g}" if f != 1 else "")
+        label += f", {n} sessions" if n != 1 else ""
+        ax.errorbar(g["strokes"], g["p_top_k"], 2 * g["p_top_k_se"], marker=".", label=label)
+    ax.axhline(target, color="0.5", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_xlabel("strokes per athlete per session")
+    ax.set_ylabel(f"P(correct top {top})")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    folder.write_figure("p_top_k.png", fig)
+    plt.close(fig)
+
+
+def _markdown(result, smallest, n, top, target, cohorts, chance, model) -> str:
+    lines = [
+        "# Protocol design",
+        "",
+        f"{cohorts} cohorts of {n} athletes from the config's prior; the ranking metric is "
+        "seconds lost per 2000 m to disturbance at the reference rate. P(correct top "
+        f"{top}) by chance: {chance:.3g}.",
+        "",
+        "## The smallest protocol that ranks the top k",
+        "",
+    ]
+    for r in smallest.itertuples():
+        p = f"P = {r.p_top_k:.2f} ± {r.p_top_k_se:.2f}"
+        what = f"{r.strokes} strokes per athlete at rates {r.rates}"
+        if r.sessions != 1:
+            what += f" in each of {r.sessions} sessions"
+        if r.noise != 1:
+            what += f", sensor noise ×{r.noise:g}"
+        if r.reached:
+            lines.append(f"- {r.sensors}: {what} ({p})")
+        else:
+            series = result[
+                (result["sensors"] == r.sensors)
+                & (result["rates"] == r.rates)
+                & (result["noise"] == r.noise)
+                & (result["sessions"] == r.sessions)
+            ].sort_values("strokes")
+            gain = series["p_top_k"].iloc[-1] - series["p_top_k"].iloc[0]
+            if gain > 2 * np.hypot(*series["p_top_k_se"].iloc[[0, -1]]):
+                why = (
+                    "P still grows with strokes there: a longer protocol or more sessions "
+                    "than the grid's may reach it"
+                )
+            else:
+                why = (
+                    "more strokes do not move it: the metric rests on what these sensors "
+                    "cannot tell apart from the error budget's offsets (see `rowbayes design "
+                    "identifiability`)"
+                )
+            lines.append(
+                f"- {r.sensors}: no protocol in the grid reaches {target:g}; the best is {what} "
+                f"({p}); {why}."
+            )
+    sd_cols = [f"sd_ratio_{n}" for n in model.names]
+    lines += [
+        "",
+        "## Every protocol",
+        "",
+        "| sensors | rates | strokes | noise | sessions | "
+        + " | ".join(f"sd {n}" for n in model.names)
+        + " | metric sd [s] | P(top k) | EIG [nats]: Laplace (bounds) |",
+        "|---" * (8 + len(sd_cols)) + "|",
+    ]
+    for r in result.to_dict(orient="records"):
+        lines.append(
+            f"| {r['sensors']} | {r['rates']} | {r['strokes']} | {r['noise']:g} | "
+            f"{r['sessions']} | "
+            + " | ".join(f"{r[c]:.2f}" for c in sd_cols)
+            + f" | {r['metric_sd_s']:.2f} | {r['p_top_k']:.2f} ± {r['p_top_k_se']:.2f} | "
+            f"{r['eig_laplace_nats']:.1f} ({r['eig_lower_nats']:.1f}–{r['eig_upper_nats']:.1f}) |"
+        )
+    lines += [
+        "",
+        "sd: predicted posterior sd over the prior's; metric sd: of seconds lost (the cohort's "
+        "spread of it is in protocols.csv, metric_spread_s); EIG: bounds on the expected "
+        "information gain about one athlete's parameters, linearised (Laplace) and bracketed "
+        "without linearising by the prior-contrastive lower bound (at most "
+        f"log({_EIG_INNER + 1}) = {np.log(_EIG_INNER + 1):.1f} nats) and the nested Monte "
+        "Carlo upper bound (loose where the data say much).",
+        "",
+    ]
+    return "\n".join(lines)
