@@ -1249,18 +1249,32 @@ def _float_list(text: str) -> list[float]:
 
 
 def _design_inputs(args):
-    """The config and the design table of a `rowbayes design` command, checked."""
-    from .infer import load_model_spec
+    """The config, the design table and the posterior (or None) of a `rowbayes design`
+    command, checked."""
+    from .infer import load_model_spec, read_config, spec_from_config
 
-    spec = load_model_spec(args.model)
+    tree = None
+    posterior = getattr(args, "posterior", None)
+    if posterior is not None:
+        if args.model is not None:
+            raise InputError(
+                "--model and --posterior both given",
+                fix="give one: the posterior's model is the one it was fitted with",
+            )
+        tree = _load_posterior(posterior)
+        spec = spec_from_config(read_config(tree), source=posterior)
+    elif args.model is None:
+        raise InputError("no model", fix="give --model CONFIG (or --posterior FIT.nc)")
+    else:
+        spec = load_model_spec(args.model)
     table, _ = _fit_inputs([args.table], Path(args.out), ["stroke_rate_spm"])
-    return spec, table
+    return spec, table, tree
 
 
 def _cmd_design(args) -> int:
     from . import study
 
-    spec, table = _design_inputs(args)
+    spec, table, tree = _design_inputs(args)
     run = {
         "identifiability": study.identifiability_study,
         "sbc": study.sbc_study,
@@ -1268,6 +1282,9 @@ def _cmd_design(args) -> int:
     }[args.study]
     options = {k: v for k, v in vars(args).items() if k not in _DESIGN_COMMON}
     settings = {"model": spec.as_dict(), "table": str(args.table), **options}
+    if tree is not None:
+        settings["posterior"] = str(args.posterior)
+        options["tree"] = tree
     folder = study.StudyFolder(args.out, args.study, settings, force=args.force)
     summary = run(spec, table, folder, progress=not args.quiet, **options)
     print(summary)
@@ -1276,7 +1293,17 @@ def _cmd_design(args) -> int:
 
 
 #: Arguments of every `rowbayes design` study that are not the study's own options.
-_DESIGN_COMMON = ("func", "command", "study", "model", "table", "out", "force", "quiet")
+_DESIGN_COMMON = (
+    "func",
+    "command",
+    "study",
+    "model",
+    "posterior",
+    "table",
+    "out",
+    "force",
+    "quiet",
+)
 
 
 def _add_design(sub) -> None:
@@ -1302,7 +1329,7 @@ def _add_design(sub) -> None:
     parsers = {}
     for kind, text in helps.items():
         p = kinds.add_parser(kind, help=text, description=text[0].upper() + text[1:] + ".")
-        p.add_argument("--model", required=True, metavar="CONFIG", help="model config (.toml)")
+        p.add_argument("--model", metavar="CONFIG", help="model config (.toml)")
         p.add_argument(
             "--table",
             required=True,
@@ -1319,6 +1346,13 @@ def _add_design(sub) -> None:
         p.set_defaults(func=_cmd_design)
         parsers[kind] = p
     for kind in ("identifiability", "protocol"):
+        parsers[kind].add_argument(
+            "--posterior",
+            metavar="FIT.nc",
+            help="instead of --model: a posterior from `rowbayes fit` of the --table, whose "
+            "learned noise, offsets and population replace the budget and the prior"
+            + (" and whose draws are the cohorts" if kind == "protocol" else ""),
+        )
         parsers[kind].add_argument(
             "--sensors",
             default=None,

@@ -90,3 +90,42 @@ def test_oarlock_power_pins_the_force_level(fits):
         return v.loc[v["parameter"] == "thrust_scale", "sd_ratio"].median()
 
     assert ratio("hull_imu_gps_power") < 0.8 * ratio("seed_hull_imu")
+
+
+def test_fisher_predicted_sds_agree_with_the_fit(fits):
+    """`rowbayes design`'s linearised model, given what the fit learned (noise, offset scales,
+    population), predicts each athlete's posterior sd from their own strokes. It leaves out
+    the hyperparameters' and the cohort offsets' uncertainty, so it may predict narrower but
+    not much wider: median predicted / actual in [0.5, 1.25] for every parameter (measured
+    on a 4 x 1000-draw fit: α 1.00, β 1.01, blend 0.63, thrust 0.89, drive fraction 0.66).
+    Where the prior dominates (α, β) both are the population's spread: the ratio is 1."""
+    import numpy as np
+
+    from rowbayes.infer import to_sampling
+    from rowbayes.study._local import design_information, local_model, posterior_cov
+
+    fit, _ = fits("seed_hull_imu")
+    spec = load_model_spec(ROOT / "models" / "seed_hull_imu.toml")
+    table = pd.read_csv(COHORT / "features.csv", dtype={"athlete_id": str})
+    model = local_model(spec, table, spec.features, fit.tree)
+    post = fit.tree["posterior"].to_dataset()
+    ids = [str(a) for a in post["athlete"].values]
+    u = np.stack(
+        [
+            to_sampling(p.transform, post[p.name].transpose("chain", "draw", "athlete").values)
+            for p in model.athlete
+        ],
+        axis=-1,
+    ).reshape(-1, len(ids), len(model.athlete))
+    rates, counts = [], []
+    for aid in ids:
+        g = table[table["athlete_id"] == aid]
+        per = g.groupby(np.round(g["stroke_rate_spm"] / spec.rate_bin_spm))
+        stats = per["stroke_rate_spm"].agg(["mean", "size"]).to_numpy()
+        rates.append(np.pad(stats[:, 0], (0, 3 - len(stats)), mode="edge"))
+        counts.append(np.pad(stats[:, 1], (0, 3 - len(stats))))
+    info = design_information(model, u.mean(0), np.array(rates), np.array(counts))
+    predicted = np.sqrt(np.diagonal(posterior_cov(info, model.prior_sd), 0, -2, -1))
+    ratio = np.median(predicted / u.std(0), axis=0)
+    for name, r in zip(model.names, ratio, strict=True):
+        assert 0.5 <= r <= 1.25, (name, r)

@@ -51,9 +51,7 @@ def _centred_blend_and_thrust(spec):
     """The spec with the blend and the thrust scale centred and the rest non-centred (the
     shipped configs centre the drive fraction alone): both parametrisations in one spec."""
     params = tuple(
-        dataclasses.replace(
-            p, centered=p.name in ("recovery_blend", "thrust_scale"), scale_min=0.0
-        )
+        dataclasses.replace(p, centered=p.name in ("recovery_blend", "thrust_scale"), scale_min=0.0)
         for p in spec.parameters
     )
     return dataclasses.replace(spec, parameters=params)

@@ -416,8 +416,10 @@ def test_hints_name_the_cli_options(tmp_path, capsys):
     df = pd.read_csv(SESSION)
     cases = {
         "ms.csv": (df.assign(t=df.t * 1000), "--time-unit ms"),
-        "g.csv": (df.assign(ax=df.ax / 9.80665, ay=df.ay / 9.80665, az=df.az / 9.80665),
-                  "--accel-unit g"),  # fmt: skip
+        "g.csv": (
+            df.assign(ax=df.ax / 9.80665, ay=df.ay / 9.80665, az=df.az / 9.80665),
+            "--accel-unit g",
+        ),  # fmt: skip
         "names.csv": (df.rename(columns={"t": "time"}), "--columns t="),
     }
     for name, (table, hint) in cases.items():
@@ -765,8 +767,15 @@ def test_concurrent_errors_and_interrupts_exit_cleanly(tmp_path):
 
     def interrupt_case(i):
         proc = subprocess.Popen(
-            [sys.executable, "-c", ENTRY_STARTED, "analyze", str(SESSION), "--out",
-             str(tmp_path / f"i{i}.csv")],  # fmt: skip
+            [
+                sys.executable,
+                "-c",
+                ENTRY_STARTED,
+                "analyze",
+                str(SESSION),
+                "--out",
+                str(tmp_path / f"i{i}.csv"),
+            ],  # fmt: skip
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -24,6 +24,7 @@ from ._model import params_at as params_at
 from ._model import predict_features as predict_features
 from ._model import rowing_model as rowing_model
 from ._model import to_natural as to_natural
+from ._model import to_sampling as to_sampling
 from ._nuts import CHAIN_AXIS as CHAIN_AXIS
 from ._nuts import nuts_chain as nuts_chain
 from ._posterior import load_datatree as load_datatree
@@ -40,4 +41,5 @@ from ._verdict import ERROR_BUDGET as ERROR_BUDGET
 from ._verdict import VERDICTS as VERDICTS
 from ._verdict import feature_jacobians as feature_jacobians
 from ._verdict import identifiability as identifiability
+from ._verdict import population_spread as population_spread
 from ._verdict import verdict as verdict

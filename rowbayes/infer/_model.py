@@ -32,6 +32,7 @@ __all__ = [
     "predict_features",
     "features_at",
     "to_natural",
+    "to_sampling",
     "params_at",
     "param_values",
     "population_sd",
@@ -273,6 +274,12 @@ def features_at(q, spec: ModelSpec, basis: KinematicsBasis | None = None):
 def to_natural(transform: str, u):
     """A parameter's natural value from its value on the config's ``transform`` scale."""
     return _inverse(transform, u)
+
+
+def to_sampling(transform: str, x):
+    """A parameter's value on the config's ``transform`` scale (log α, not α) from its
+    natural value: the inverse of :func:`to_natural`."""
+    return _forward(transform, x)
 
 
 #: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of

@@ -31,7 +31,14 @@ import pandas as pd
 from ._config import ModelSpec
 from ._model import CohortData, _basis_for, _forward, _inverse, predict_features
 
-__all__ = ["VERDICTS", "ERROR_BUDGET", "identifiability", "feature_jacobians", "verdict"]
+__all__ = [
+    "VERDICTS",
+    "ERROR_BUDGET",
+    "identifiability",
+    "feature_jacobians",
+    "verdict",
+    "population_spread",
+]
 
 VERDICTS = ("identified", "weak", "prior", "fragile")
 
@@ -84,7 +91,7 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
     draws = np.stack([u[n] for n in names], axis=-1)  # [draw, athlete, param]
     sd = draws.std(axis=0)
     prior_sd = np.array([p.prior_sd for p in athlete])
-    pop_sd = _population_sd(post, athlete)
+    pop_sd = population_spread(post, athlete)
     shift, signal, strongest = _budget_shift(post, data, spec, athlete, draws, prior_sd)
 
     rows = []
@@ -132,9 +139,10 @@ def verdict(ratio: float, pop: float, shift: float, signal: float, feature: str)
     return "identified", f"posterior sd {ratio:.2f} of the prior's"
 
 
-def _population_sd(post, athlete) -> np.ndarray:
-    """The fitted population's sd of each parameter on its sampling scale: the posterior mean
-    of sqrt(scale²), with the hierarchical location's own spread added."""
+def population_spread(post, athlete) -> np.ndarray:
+    """The fitted population's sd [param] of each of the ``athlete`` ParamSpecs on its
+    sampling scale, from a posterior dataset: sqrt(E[scale²] + Var[loc]) (NaN where the
+    posterior lacks the hyperparameters)."""
     out = []
     for p in athlete:
         loc, scale = post.get(f"{p.name}_loc"), post.get(f"{p.name}_scale")

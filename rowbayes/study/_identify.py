@@ -78,13 +78,16 @@ def identifiability_study(
     progress: bool = True,
     sensors: str | None = None,
     seed: int = 0,
+    tree=None,
 ) -> str:
     """Run the study (module docstring) into ``folder`` (a :class:`StudyFolder`) and return
-    its Markdown summary. Tables: ``identifiability.csv`` (per sensor set and parameter),
-    ``budget.csv``, ``eigen.csv``, ``correlations.csv``, ``profiles.csv``; plots
-    ``sd_ratio.png`` and ``profiles.png``."""
+    its Markdown summary; with ``tree`` (a posterior of ``spec`` fitted to ``table``) the
+    fit's noise, offsets and population stand in for the budget and the prior
+    (:func:`~rowbayes.study._local.local_model`). Tables: ``identifiability.csv`` (per
+    sensor set and parameter), ``budget.csv``, ``eigen.csv``, ``correlations.csv``,
+    ``profiles.csv``; plots ``sd_ratio.png`` and ``profiles.png``."""
     sets = sensor_sets(spec, table, sensors)
-    model = local_model(spec, table, [f for feats in sets.values() for f in feats])
+    model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
     u, rates, counts = design_points(model, table, POINTS, seed)
     n_bins = rates.shape[1]
     mu, J = model.at(np.repeat(u, n_bins, 0), rates.ravel())
@@ -348,7 +351,8 @@ def _markdown(result: pd.DataFrame, profiles, sets, points: int, table) -> str:
     lines = [
         "# Identifiability",
         "",
-        f"Linearised model at {points} prior draws of one athlete, each with the stroke rates "
+        f"Linearised model at {points} draws of one athlete from the prior (or the fitted "
+        "population, with --posterior), each with the stroke rates "
         f"and counts of one of the design table's {athletes} athletes (median {strokes} "
         "strokes). sd ratio: predicted posterior sd / prior sd (sampling scale); floor: with "
         "unlimited strokes in one session.",

@@ -26,9 +26,25 @@ import numpy as np
 import pandas as pd
 
 from .._errors import InputError
-from ..infer import ERROR_BUDGET, Discrepancy, ModelSpec, feature_jacobians, to_natural
+from ..infer import (
+    ERROR_BUDGET,
+    Discrepancy,
+    ModelSpec,
+    cohort_data,
+    feature_jacobians,
+    population_spread,
+    to_natural,
+)
 
-__all__ = ["SENSOR_SETS", "LocalModel", "local_model", "fisher", "posterior_cov", "sensor_sets"]
+__all__ = [
+    "SENSOR_SETS",
+    "LocalModel",
+    "local_model",
+    "fisher",
+    "posterior_cov",
+    "sensor_sets",
+    "design_information",
+]
 
 _HULL_IMU = (
     "recovery_pitch_rate_rms",
@@ -91,7 +107,8 @@ class LocalModel:
     per-athlete offset sd s_f, ``level`` [feature] the typical values; ``budget_bias``
     [feature]: a bias of the error budget's per-athlete size, ``unmodelled`` [feature]: the
     part of the budget the config's discrepancy does not allow for (what the fit's
-    ``fragile`` verdict tests).
+    ``fragile`` verdict tests); ``prior_loc`` [param]: the prior's (or the fitted
+    population's) location on the sampling scale.
     """
 
     spec: ModelSpec
@@ -103,6 +120,7 @@ class LocalModel:
     level: np.ndarray
     budget_bias: np.ndarray
     unmodelled: np.ndarray
+    prior_loc: np.ndarray
 
     @property
     def names(self) -> list[str]:
@@ -113,11 +131,11 @@ class LocalModel:
         return self.spec.features
 
     def prior_mean(self) -> np.ndarray:
-        return np.array([p.loc.loc for p in self.athlete])
+        return self.prior_loc
 
     def prior_points(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` draws [point, param] of one athlete's parameters from the prior's marginal
-        on the sampling scale (each N(loc, prior_sd), independent)."""
+        on the sampling scale (each N(prior_loc, prior_sd), independent)."""
         return self.prior_mean() + self.prior_sd * rng.standard_normal((n, len(self.athlete)))
 
     def at(self, u: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,9 +160,16 @@ class LocalModel:
         return np.array([self.features.index(f) for f in features])
 
 
-def local_model(spec: ModelSpec, table: pd.DataFrame, features) -> LocalModel:
+def local_model(spec: ModelSpec, table: pd.DataFrame, features, tree=None) -> LocalModel:
     """The :class:`LocalModel` of ``spec`` observing ``features``, its noise measured in the
-    design ``table`` (which must have each feature's column)."""
+    design ``table`` (which must have each feature's column).
+
+    With ``tree``, a posterior of ``spec`` fitted to ``table``, what the fit learned replaces
+    the budget and the prior where it can: each observed feature's stroke noise (τ_f s_f) and
+    offset sd (ρ_f s_f, posterior means), and the fitted population's spread as each
+    athlete's prior sd; features the fit did not observe keep the table's noise and the
+    budget's offsets.
+    """
     features = tuple(dict.fromkeys(features))
     own = dict(zip(spec.features, _athlete_budget(spec), strict=True))
     modelled = spec.discrepancy is not None
@@ -169,16 +194,64 @@ def local_model(spec: ModelSpec, table: pd.DataFrame, features) -> LocalModel:
         for p in spec.parameters
         if p.level == "pooled"
     }
+    prior_sd = np.array([p.prior_sd for p in athlete])
+    prior_loc = np.array([p.loc.loc for p in athlete])
+    offset = frac * level
+    if tree is not None:
+        sigma, offset, prior_sd, prior_loc = _learned(
+            tree, spec, table, features, sigma, offset, prior_sd, prior_loc
+        )
     return LocalModel(
         spec=wide,
         athlete=athlete,
-        prior_sd=np.array([p.prior_sd for p in athlete]),
+        prior_sd=prior_sd,
         fixed=fixed,
         sigma=sigma,
-        offset=frac * level,
+        offset=offset,
         level=level,
         budget_bias=budget[:, 0] * level,
         unmodelled=unmodelled * level,
+        prior_loc=prior_loc,
+    )
+
+
+def _learned(tree, spec: ModelSpec, table, features, sigma, offset, prior_sd, prior_loc):
+    """Noise, offsets and prior sds of :func:`local_model` from a fit (its docstring)."""
+    post = tree["posterior"].to_dataset()
+    data = cohort_data(table, spec, "design table")
+    fitted = [str(a) for a in post["athlete"].values]
+    if sorted(fitted) != sorted(data.athlete_ids):
+        raise InputError(
+            f"the design table's athletes are not the posterior's ({len(fitted)} athletes)",
+            fix="give the features table the posterior was fitted to",
+        )
+    sigma, offset = sigma.copy(), offset.copy()
+    n = len(spec.features)
+    tau = post["noise"].values.reshape(-1, n).mean(0) if "noise" in post else None
+    rho = (
+        post["discrepancy_scale"].values.reshape(-1, n).mean(0)
+        if "discrepancy_scale" in post
+        else np.ones(n)
+    )
+    for j, f in enumerate(spec.features):
+        i = features.index(f)
+        if tau is not None:
+            sigma[i] = tau[j] * data.feature_scale[j]
+        if spec.discrepancy is not None:
+            offset[i] = rho[j] * spec.discrepancy.athlete[j] * data.feature_level[j]
+    athlete = [p for p in spec.parameters if p.level == "athlete"]
+    pop = population_spread(post, athlete)
+    loc = np.array(
+        [
+            float(post[f"{p.name}_loc"].mean()) if f"{p.name}_loc" in post else np.nan
+            for p in athlete
+        ]
+    )
+    return (
+        sigma,
+        offset,
+        np.where(np.isfinite(pop), pop, prior_sd),
+        np.where(np.isfinite(loc), loc, prior_loc),
     )
 
 
@@ -248,3 +321,16 @@ def feature_fisher(J, counts, sigma, offset) -> np.ndarray:
 def posterior_cov(info, prior_sd) -> np.ndarray:
     """The Laplace posterior covariance (F + diag(1 / prior_sd²))⁻¹ [..., param, param]."""
     return np.linalg.inv(info + np.diag(1.0 / np.asarray(prior_sd) ** 2))
+
+
+def design_information(model: LocalModel, u, rates, counts, features=None) -> np.ndarray:
+    """Fisher information [point, param, param] at the points ``u`` [point, param], each
+    with its own design: ``rates`` and ``counts`` [point, bin] (bins with count 0 carry
+    nothing), from ``features`` (default: all the model's)."""
+    idx = model.select(features or model.features)
+    rates, counts = np.atleast_2d(rates), np.atleast_2d(counts)
+    n, bins = rates.shape
+    _, J = model.at(np.repeat(np.atleast_2d(u), bins, 0), rates.ravel())
+    J = J.reshape(n, bins, *J.shape[1:])[:, :, idx]
+    sigma, offset = model.sigma[idx], model.offset[idx]
+    return np.stack([fisher(j, c, sigma, offset) for j, c in zip(J, counts, strict=True)])

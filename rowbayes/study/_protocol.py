@@ -45,7 +45,7 @@ from scipy.special import logsumexp
 
 from .._errors import InputError
 from ..decide import reference_rate, reference_stroke, seconds_lost
-from ..infer import ModelSpec, to_natural
+from ..infer import ModelSpec, to_natural, to_sampling
 from ._local import LocalModel, fisher, local_model, posterior_cov, sensor_sets
 
 __all__ = ["protocol_study", "parse_rates"]
@@ -91,10 +91,13 @@ def protocol_study(
     target: float = 0.9,
     replicates: int = 400,
     seed: int = 0,
+    tree=None,
 ) -> str:
     """Run the study (module docstring) into ``folder`` and return its Markdown summary.
     Writes ``protocols.csv`` (one row per protocol), ``smallest.csv``, ``summary.json``,
-    ``summary.md`` and ``p_top_k.png``."""
+    ``summary.md`` and ``p_top_k.png``. With ``tree`` (a posterior of ``spec`` fitted to
+    ``table``) the cohorts are its draws (the given cohort, as uncertain as the fit says) and
+    its noise, offsets and population stand in for the budget and the prior."""
     sets = sensor_sets(spec, table, sensors)
     rate_sets = parse_rates(rates, table)
     for rs in rate_sets:
@@ -108,9 +111,12 @@ def protocol_study(
         )
     if not 0 < target < 1:
         raise InputError(f"--target {target:g} is not a probability", fix="e.g. --target 0.9")
-    model = local_model(spec, table, [f for feats in sets.values() for f in feats])
+    model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
     rng = np.random.default_rng(seed)
-    u = _cohorts(model, rng, replicates, n_athletes)  # [replicate, athlete, param]
+    if tree is None:
+        u = _cohorts(model, rng, replicates, n_athletes)  # [replicate, athlete, param]
+    else:
+        u = _posterior_cohorts(model, tree, replicates)
     flat = u.reshape(-1, u.shape[-1])
     all_rates = sorted({r for rs in rate_sets for r in rs})
     mu, J = {}, {}
@@ -196,7 +202,8 @@ def protocol_study(
         "smallest": smallest.to_dict(orient="records"),
     }
     folder.write_json("summary.json", summary)
-    text = _markdown(result, smallest, n_athletes, top, target, int(keep.sum()), chance, model)
+    origin = "the config's prior" if tree is None else "the posterior's draws"
+    text = _markdown(result, smallest, n_athletes, top, target, int(keep.sum()), chance, origin)
     folder.write_text("summary.md", text)
     return text
 
@@ -217,6 +224,23 @@ def _cohorts(model: LocalModel, rng, replicates: int, n: int) -> np.ndarray:
         spread = p.scale_min + np.abs(p.scale_prior * rng.standard_normal(replicates))
         out[:, :, i] = loc[:, None] + spread[:, None] * rng.standard_normal((replicates, n))
     return out
+
+
+def _posterior_cohorts(model: LocalModel, tree, replicates: int) -> np.ndarray:
+    """``replicates`` posterior draws (evenly spaced over chains and draws) of every athlete's
+    parameters on the sampling scale [replicate, athlete, param]."""
+    post = tree["posterior"].to_dataset()
+    x = np.stack(
+        [
+            np.asarray(
+                to_sampling(p.transform, post[p.name].transpose("chain", "draw", "athlete").values)
+            )
+            for p in model.athlete
+        ],
+        axis=-1,
+    )
+    x = x.reshape(-1, *x.shape[2:])
+    return x[np.linspace(0, len(x) - 1, replicates).round().astype(int)]
 
 
 def _metric(model: LocalModel, u: np.ndarray, grad: bool = True):
@@ -358,11 +382,11 @@ def _plot(result: pd.DataFrame, top: int, target: float, folder) -> None:
     plt.close(fig)
 
 
-def _markdown(result, smallest, n, top, target, cohorts, chance, model) -> str:
+def _markdown(result, smallest, n, top, target, cohorts, chance, origin) -> str:
     lines = [
         "# Protocol design",
         "",
-        f"{cohorts} cohorts of {n} athletes from the config's prior; the ranking metric is "
+        f"{cohorts} cohorts of {n} athletes from {origin}; the ranking metric is "
         "seconds lost per 2000 m to disturbance at the reference rate. P(correct top "
         f"{top}) by chance: {chance:.3g}.",
         "",
@@ -401,13 +425,14 @@ def _markdown(result, smallest, n, top, target, cohorts, chance, model) -> str:
                 f"- {r.sensors}: no protocol in the grid reaches {target:g}; the best is {what} "
                 f"({p}); {why}."
             )
-    sd_cols = [f"sd_ratio_{n}" for n in model.names]
+    names = [c.removeprefix("sd_ratio_") for c in result.columns if c.startswith("sd_ratio_")]
+    sd_cols = [f"sd_ratio_{n}" for n in names]
     lines += [
         "",
         "## Every protocol",
         "",
         "| sensors | rates | strokes | noise | sessions | "
-        + " | ".join(f"sd {n}" for n in model.names)
+        + " | ".join(f"sd {n}" for n in names)
         + " | metric sd [s] | P(top k) | EIG [nats]: Laplace (bounds) |",
         "|---" * (8 + len(sd_cols)) + "|",
     ]
