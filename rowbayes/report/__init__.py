@@ -1,8 +1,12 @@
 """Tables, plots and HTML (the only subpackage that imports matplotlib)."""
 
+from ._design import profile_figure as profile_figure
+from ._design import protocol_figure as protocol_figure
+from ._design import sd_ratio_figure as sd_ratio_figure
 from ._figures import FIGURES as FIGURES
 from ._figures import figure_params as figure_params
 from ._figures import make_figures as make_figures
+from ._figures import save_figure as save_figure
 from ._figures import smoothness_sweep as smoothness_sweep
 from ._lineups import LINEUP_FIGURE as LINEUP_FIGURE
 from ._lineups import lineup_bars as lineup_bars

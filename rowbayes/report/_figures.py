@@ -87,7 +87,7 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
     """Write atomically: a figure is either complete or absent."""
     from .._atomic import atomic_write
 
@@ -123,7 +123,7 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
     paths = []
     for k, figure in draw.items():
         paths.append(out / FIGURES[k][0])
-        _save(figure(), paths[-1])
+        save_figure(figure(), paths[-1])
     return paths
 
 

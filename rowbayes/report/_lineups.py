@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._figures import _pyplot, _save
+from ._figures import _pyplot, save_figure
 
 __all__ = ["LINEUP_FIGURE", "lineup_bars", "lineup_figure"]
 
@@ -43,5 +43,5 @@ def lineup_figure(result, stem: str | Path) -> Path:
     """Write :func:`lineup_bars` as ``stem`` + :data:`LINEUP_FIGURE` (atomically)."""
     stem = Path(stem)
     path = stem.with_name(stem.name + LINEUP_FIGURE)
-    _save(lineup_bars(result), path)
+    save_figure(lineup_bars(result), path)
     return path

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._figures import _pyplot, _save
+from ._figures import _pyplot, save_figure
 
 __all__ = ["RANK_FIGURES", "rank_heatmap", "metric_forest", "pairwise_matrix", "rank_figures"]
 
@@ -89,5 +89,5 @@ def rank_figures(ranking, stem: str | Path, label: str = "metric") -> list[Path]
     paths = []
     for key, figure in draw.items():
         paths.append(stem.with_name(stem.name + RANK_FIGURES[key][0]))
-        _save(figure(), paths[-1])
+        save_figure(figure(), paths[-1])
     return paths

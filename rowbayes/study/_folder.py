@@ -116,12 +116,12 @@ class StudyFolder:
         text = json.dumps(rounded(obj, digits), indent=2, sort_keys=True) + "\n"
         return atomic_write(self.path / name, lambda p: p.write_text(text), force=True)
 
-    def write_figure(self, name: str, fig, dpi: int = 120) -> Path:
-        """A matplotlib figure as ``name`` (its format from the suffix)."""
-        fmt = Path(name).suffix.lstrip(".")
-        return atomic_write(
-            self.path / name, lambda p: fig.savefig(p, format=fmt, dpi=dpi), force=True
-        )
+    def write_figure(self, name: str, fig) -> Path:
+        """A matplotlib figure as the PNG ``name`` (written atomically, then closed)."""
+        from ..report import save_figure
+
+        save_figure(fig, self.path / name)
+        return self.path / name
 
     def write_text(self, name: str, text: str) -> Path:
         return atomic_write(self.path / name, lambda p: p.write_text(text), force=True)

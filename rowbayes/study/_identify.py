@@ -298,51 +298,11 @@ def _profile_widths(profiles: pd.DataFrame) -> dict:
 
 
 def _plots(result: pd.DataFrame, profiles: pd.DataFrame, folder) -> None:
-    import matplotlib
+    from ..report import profile_figure, sd_ratio_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sets = list(dict.fromkeys(result["sensors"]))
-    params = list(dict.fromkeys(result["parameter"]))
-    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(params), 3.2))
-    width = 0.8 / len(sets)
-    for k, s in enumerate(sets):
-        g = result[result["sensors"] == s].set_index("parameter").loc[params]
-        x = np.arange(len(params)) + (k - (len(sets) - 1) / 2) * width
-        ax.bar(x, g["sd_ratio"], width, label=s)
-        ax.errorbar(
-            x,
-            g["sd_ratio"],
-            [g["sd_ratio"] - g["sd_ratio_q10"], g["sd_ratio_q90"] - g["sd_ratio"]],
-            fmt="none",
-            ecolor="k",
-            lw=0.8,
-        )
-    for y, label in ((0.8, "prior"), (0.5, "weak")):
-        ax.axhline(y, color="0.5", lw=0.8, ls="--")
-        ax.text(len(params) - 0.5, y, label, va="bottom", ha="right", fontsize=7, color="0.4")
-    ax.set_xticks(range(len(params)), params, rotation=20)
-    ax.set_ylabel("predicted posterior sd / prior sd")
-    ax.set_ylim(0, 1.05)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    folder.write_figure("sd_ratio.png", fig)
-    plt.close(fig)
-    if profiles.empty:
-        return
-    targets = list(dict.fromkeys(profiles["parameter"]))
-    fig, axes = plt.subplots(1, len(targets), figsize=(3.4 * len(targets), 3), squeeze=False)
-    for ax, p in zip(axes[0], targets, strict=True):
-        for s, g in profiles[profiles["parameter"] == p].groupby("sensors", sort=False):
-            ax.plot(g["prior_sds"], g["deviance"] - g["deviance"].min(), marker=".", label=s)
-        ax.axhline(_PROFILE_95, color="0.5", lw=0.8, ls="--")
-        ax.set_xlabel(f"{p}: prior sds from the prior median")
-        ax.set_ylabel("profile deviance")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    folder.write_figure("profiles.png", fig)
-    plt.close(fig)
+    folder.write_figure("sd_ratio.png", sd_ratio_figure(result))
+    if not profiles.empty:
+        folder.write_figure("profiles.png", profile_figure(profiles, _PROFILE_95))
 
 
 def _markdown(result: pd.DataFrame, profiles, sets, points: int, table) -> str:

@@ -360,26 +360,9 @@ def _smallest(result: pd.DataFrame, target: float) -> pd.DataFrame:
 
 
 def _plot(result: pd.DataFrame, top: int, target: float, folder) -> None:
-    import matplotlib
+    from ..report import protocol_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.2, 3.4))
-    for (s, r, f, n), g in result.groupby(["sensors", "rates", "noise", "sessions"], sort=False):
-        g = g.sort_values("strokes")
-        label = f"{s}, rates {r}" + (f", noise ×{f:g}" if f != 1 else "")
-        label += f", {n} sessions" if n != 1 else ""
-        ax.errorbar(g["strokes"], g["p_top_k"], 2 * g["p_top_k_se"], marker=".", label=label)
-    ax.axhline(target, color="0.5", lw=0.8, ls="--")
-    ax.set_xscale("log")
-    ax.set_xlabel("strokes per athlete per session")
-    ax.set_ylabel(f"P(correct top {top})")
-    ax.set_ylim(0, 1)
-    ax.legend(fontsize=6)
-    fig.tight_layout()
-    folder.write_figure("p_top_k.png", fig)
-    plt.close(fig)
+    folder.write_figure("p_top_k.png", protocol_figure(result, top, target))
 
 
 def _markdown(result, smallest, n, top, target, cohorts, chance, origin) -> str:
