@@ -13,8 +13,8 @@ from numpyro.handlers import seed, trace
 
 from rowbayes._errors import InputError
 from rowbayes.infer import (
-    ERROR_BUDGET,
     cohort_data,
+    error_budget,
     load_model_spec,
     parse_model_spec,
     prior_predictive,
@@ -37,7 +37,8 @@ def test_shipped_configs_carry_the_measured_budget_and_beta_per_athlete(path):
     spec = load_model_spec(path)
     assert spec.likelihood == "normal" and spec.discrepancy is not None
     for i, f in enumerate(spec.features):
-        assert (spec.discrepancy.athlete[i], spec.discrepancy.cohort[i]) == ERROR_BUDGET[f], f
+        budget = error_budget(spec.preset)[f]
+        assert (spec.discrepancy.athlete[i], spec.discrepancy.cohort[i]) == budget, f
     level = {p.name: p.level for p in spec.parameters}
     assert level["alpha"] == level["beta"] == level["drive_fraction"] == "athlete"
 

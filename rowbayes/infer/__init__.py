@@ -38,7 +38,9 @@ from ._run import parameter_names as parameter_names
 from ._sysid import SysIdEstimate as SysIdEstimate
 from ._sysid import fit_sysid as fit_sysid
 from ._verdict import ERROR_BUDGET as ERROR_BUDGET
+from ._verdict import PRESET_BUDGET as PRESET_BUDGET
 from ._verdict import VERDICTS as VERDICTS
+from ._verdict import error_budget as error_budget
 from ._verdict import feature_jacobians as feature_jacobians
 from ._verdict import identifiability as identifiability
 from ._verdict import population_spread as population_spread

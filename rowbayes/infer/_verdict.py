@@ -34,6 +34,8 @@ from ._model import CohortData, _basis_for, _forward, _inverse, predict_features
 __all__ = [
     "VERDICTS",
     "ERROR_BUDGET",
+    "PRESET_BUDGET",
+    "error_budget",
     "identifiability",
     "feature_jacobians",
     "verdict",
@@ -58,6 +60,22 @@ ERROR_BUDGET = {
     "gps_speed": (0.03, 0.01),
     "stroke_power": (0.06, 0.08),
 }
+
+#: What the pipeline reads differently from the simulator's own strokes, where it exceeds the
+#: budget above: the drive fraction from the acceleration's finish on the 8+ and 1x presets
+#: (rms 10.5 % and 11 % over drive fractions 0.44-0.60 and recovery blends 0-1, mean +7 %;
+#: docs/error_budget.md#the-pipelines-drive-fraction). Replaces ERROR_BUDGET's entries.
+PRESET_BUDGET = {
+    "8+": {"drive_fraction": (0.08, 0.07)},
+    "1x": {"drive_fraction": (0.09, 0.07)},
+}
+
+
+def error_budget(preset: str) -> dict:
+    """The measured error budget of a preset's configs: feature -> (per athlete, cohort)
+    fractions of its typical value."""
+    return ERROR_BUDGET | PRESET_BUDGET.get(preset, {})
+
 
 _PRIOR_RATIO = 0.8
 _WEAK_RATIO = 0.5
@@ -93,6 +111,7 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
     prior_sd = np.array([p.prior_sd for p in athlete])
     pop_sd = population_spread(post, athlete)
     shift, signal, strongest = _budget_shift(post, data, spec, athlete, draws, prior_sd)
+    budget = error_budget(spec.preset)
 
     rows = []
     for a, aid in enumerate(data.athlete_ids):
@@ -100,7 +119,8 @@ def identifiability(tree, data: CohortData, spec: ModelSpec) -> pd.DataFrame:
             ratio = sd[a, i] / prior_sd[i]
             pop = sd[a, i] / pop_sd[i] if pop_sd[i] > 0 else np.nan
             feature = data.features[strongest[a, i]]
-            v, reason = verdict(ratio, pop, shift[a, i], signal[a, i], feature)
+            allowed = budget.get(feature, (0.0, 0.0))[0]
+            v, reason = verdict(ratio, pop, shift[a, i], signal[a, i], feature, allowed)
             rows.append((p.name, aid, v, ratio, pop, shift[a, i], signal[a, i], reason))
     return pd.DataFrame(rows, columns=_COLUMNS)
 
@@ -117,16 +137,16 @@ _COLUMNS = [
 ]
 
 
-def verdict(ratio: float, pop: float, shift: float, signal: float, feature: str):
+def verdict(ratio: float, pop: float, shift: float, signal: float, feature: str, allowed: float):
     """(verdict, reason) from a posterior sd over the prior's (``ratio``) and the population's
     (``pop``, NaN when unknown), the budget's ``shift`` and ``signal`` (see
-    :func:`identifiability`) and the most telling ``feature``."""
+    :func:`identifiability`), the most telling ``feature`` and its per-athlete budget
+    ``allowed`` (a fraction)."""
     if shift > 1.0:
         return "fragile", (
             f"a feature bias within the error budget moves it {shift:.1f} posterior sd"
         )
     if ratio >= _PRIOR_RATIO:
-        allowed = ERROR_BUDGET.get(feature, (0.0, 0.0))[0]
         return "prior", (
             f"posterior sd {ratio:.2f} of the prior's: one prior sd moves its most telling "
             f"feature ({feature}) by {signal:.2f} of what sessions differ by anyway "
@@ -160,7 +180,8 @@ def _budget_shift(post, data: CohortData, spec: ModelSpec, athlete, draws, prior
     uncertainty (stroke noise over n strokes and the modelled per-athlete offset); and the
     index of that feature."""
     level = np.asarray(data.feature_level)
-    budget = np.array([np.hypot(*ERROR_BUDGET.get(f, (0.0, 0.0))) for f in data.features])
+    full = error_budget(spec.preset)
+    budget = np.array([np.hypot(*full.get(f, (0.0, 0.0))) for f in data.features])
     modelled = np.zeros(len(data.features))
     if spec.discrepancy is not None:
         modelled = np.hypot(spec.discrepancy.athlete, spec.discrepancy.cohort)

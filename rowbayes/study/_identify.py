@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from ..infer import ModelSpec, to_natural, verdict
+from ..infer import ModelSpec, error_budget, to_natural, verdict
 from ._local import (
     SENSOR_SETS,
     LocalModel,
@@ -95,6 +95,7 @@ def identifiability_study(
     valid = np.isfinite(J).all(axis=(1, 2, 3))
     rows, budget_rows, eigen_rows, corr_rows, profile_rows = [], [], [], [], []
     names = model.names
+    budget = error_budget(spec.preset)
     for set_name, feats in sets.items():
         idx = model.select(feats)
         Jf, sig, off = J[valid][:, :, idx], model.sigma[idx], model.offset[idx]
@@ -124,6 +125,7 @@ def identifiability_study(
                 float(np.median(shift_unmodelled.max(axis=1)[:, i])),
                 float(signal[best, i]),
                 feats[best],
+                budget.get(feats[best], (0.0, 0.0))[0],
             )
             rows.append(
                 {

@@ -27,10 +27,10 @@ import pandas as pd
 
 from .._errors import InputError
 from ..infer import (
-    ERROR_BUDGET,
     Discrepancy,
     ModelSpec,
     cohort_data,
+    error_budget,
     feature_jacobians,
     population_spread,
     to_natural,
@@ -173,11 +173,10 @@ def local_model(spec: ModelSpec, table: pd.DataFrame, features, tree=None) -> Lo
     features = tuple(dict.fromkeys(features))
     own = dict(zip(spec.features, _athlete_budget(spec), strict=True))
     modelled = spec.discrepancy is not None
-    frac = np.array(
-        [own.get(f, ERROR_BUDGET.get(f, (0.0, 0.0))[0] if modelled else 0.0) for f in features]
-    )
+    full = error_budget(spec.preset)
+    frac = np.array([own.get(f, full.get(f, (0.0, 0.0))[0] if modelled else 0.0) for f in features])
     sigma, level = stroke_noise(table, features, spec.rate_bin_spm)
-    budget = np.array([ERROR_BUDGET.get(f, (0.0, 0.0)) for f in features])
+    budget = np.array([full.get(f, (0.0, 0.0)) for f in features])
     cohort = np.array(
         [
             _cohort_budget(spec).get(f, budget[i, 1] if modelled else 0.0)
