@@ -11,12 +11,16 @@ import argparse
 import contextlib
 import os
 import signal
-import stat
 import sys
 import threading
 from pathlib import Path
 
 from ._errors import InputError
+
+# the process's JAX settings live in ._jax (a study's workers make them too); the old names stay
+from ._jax import compilation_cache_dir as _compilation_cache_dir  # noqa: F401
+from ._jax import configure_jax as _configure_jax
+from ._jax import unsafe_cache as _unsafe_cache  # noqa: F401
 
 __all__ = ["main", "run"]
 
@@ -28,68 +32,6 @@ EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 MAX_ROWS = 4_000_000
 MIN_STEPS = 4  # fewest RK4 steps / phase-grid points per stroke phase
 MAX_STEPS = 10_000  # most: far finer than any use, and a bound on memory and time
-
-
-def _configure_jax(host_devices: int | None = None) -> None:
-    """Global JAX/NumPyro settings, made here and in tests/conftest.py only (never at import)."""
-    # at least 4 host devices so 4 NUTS chains run in parallel even on 2 cores
-    n = host_devices or min(max(os.cpu_count() or 1, 4), 8)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    cache = _compilation_cache_dir()
-    if cache is not None and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-        try:
-            os.makedirs(cache, mode=0o700, exist_ok=True)
-        except OSError:  # no writable cache folder: compile every time, as without one
-            return
-        problem = _unsafe_cache(cache)
-        if problem:
-            print(
-                f"rowbayes: warning: compile cache {cache} {problem}, so it is not used "
-                "(compiled code others can write is code they can run as you); "
-                "fix: chmod go-w it, or set ROWBAYES_COMPILE_CACHE to a folder of your own "
-                "or to off",
-                file=sys.stderr,
-            )
-            return
-        jax.config.update("jax_compilation_cache_dir", cache)
-        # keep the small programs too (JAX's default keeps only those that took >= 1 s to
-        # compile): a fit's prior draws and kinematics are dozens of them, ≈ 3 s in all
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-
-
-def _compilation_cache_dir() -> str | None:
-    """Folder where compiled XLA programs persist between runs (JAX's persistent compilation
-    cache; a rerun of the same fit skips the ~10 s compilation of its sampler):
-    ``$ROWBAYES_COMPILE_CACHE`` (a folder, or ``off``), else ``$XDG_CACHE_HOME/rowbayes/jax``
-    or ``~/.cache/rowbayes/jax``. The cache holds executable code: keep it private."""
-    value = os.environ.get("ROWBAYES_COMPILE_CACHE", "").strip()
-    if value.lower() in ("off", "0", "no", "false", "none"):
-        return None
-    if value:
-        return os.path.expanduser(value)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "rowbayes", "jax")
-
-
-def _unsafe_cache(folder: str) -> str | None:
-    """Why the compile-cache ``folder`` must not be used (None when it is safe): it must be
-    a folder of this user's that no one else can write to."""
-    try:
-        st = os.stat(folder)
-    except OSError as exc:
-        return f"cannot be read ({exc.strerror})"
-    if not stat.S_ISDIR(st.st_mode):
-        return "is not a folder"
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        return f"belongs to another user (uid {st.st_uid})"
-    if st.st_mode & 0o022:
-        return f"can be written by others (mode {stat.filemode(st.st_mode)})"
-    return None
 
 
 def _parse_set(items: list[str]) -> dict[str, object]:
@@ -1267,7 +1209,12 @@ def _cmd_design(args) -> int:
         "protocol": study.protocol_study,
     }[args.study]
     options = {k: v for k, v in vars(args).items() if k not in _DESIGN_COMMON}
-    settings = {"model": spec.as_dict(), "table": str(args.table), **options}
+    # where the work runs does not change its results: a study resumes on any backend
+    settings = {
+        "model": spec.as_dict(),
+        "table": str(args.table),
+        **{k: v for k, v in options.items() if k not in _DESIGN_EXECUTION},
+    }
     folder = study.StudyFolder(args.out, args.study, settings, force=args.force)
     summary = run(spec, table, folder, progress=not args.quiet, **options)
     print(summary)
@@ -1277,6 +1224,8 @@ def _cmd_design(args) -> int:
 
 #: Arguments of every `rowbayes design` study that are not the study's own options.
 _DESIGN_COMMON = ("func", "command", "study", "model", "table", "out", "force", "quiet")
+#: Options that say where a study runs, not what it computes (not in its manifest).
+_DESIGN_EXECUTION = ("backend", "workers", "scheduler")
 
 
 def _add_design(sub) -> None:
@@ -1350,13 +1299,16 @@ def _add_design(sub) -> None:
         "--chunk",
         type=_int_at_least(1),
         default=8,
-        help="replicates per unit of work, vectorized together (8)",
+        help="replicates per unit of work, vectorized together (8); finished chunks are kept "
+        "in DIR/parts and skipped by a rerun with the same settings",
     )
     s.add_argument(
         "--backend",
         choices=("vmap", "processes", "dask"),
         default="vmap",
-        help="in-process (vmap, default), local processes, or Dask distributed",
+        help="in-process (vmap, default), local processes, or Dask distributed (a "
+        "LocalCluster of --workers processes, or the cluster at --scheduler); each needs about "
+        "a minute to compile the sampler once per worker",
     )
     s.add_argument(
         "--workers", type=_int_at_least(1), default=2, help="processes or LocalCluster workers (2)"
@@ -1366,12 +1318,6 @@ def _add_design(sub) -> None:
         metavar="ADDRESS",
         default=None,
         help="an existing Dask scheduler (tcp://host:8786); implies --backend dask",
-    )
-    s.add_argument(
-        "--through-pipeline",
-        action="store_true",
-        help="simulate each replicate's sessions as IMU recordings with field "
-        "corruption and analyze them, instead of drawing features from the model",
     )
     p = parsers["protocol"]
     p.add_argument(

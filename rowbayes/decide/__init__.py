@@ -10,6 +10,7 @@ from ._metric import MetricDraws as MetricDraws
 from ._metric import athlete_dri as athlete_dri
 from ._metric import metric_draws as metric_draws
 from ._metric import metric_names as metric_names
+from ._metric import simulated_metric as simulated_metric
 from ._probabilities import BEST_SET_MASS as BEST_SET_MASS
 from ._probabilities import Ranking as Ranking
 from ._probabilities import mean_mcse as mean_mcse

@@ -38,6 +38,7 @@ __all__ = [
     "athlete_values",
     "chunked",
     "CHUNK",
+    "simulated_metric",
 ]
 
 RACE_DISTANCE = 2000.0  # [m]
@@ -160,7 +161,7 @@ def metric_draws(
     if metric in SIMULATED_METRICS:
         # without its source: the compiled simulator is keyed on the spec
         spec = dataclasses.replace(spec_from_config(read_config(tree), source or ""), source="")
-        values, reference, invalid = _simulated(post, spec, metric, rate_spm, source)
+        values, reference, invalid = simulated_metric(post, spec, metric, rate_spm, source)
         unit, lower, text = SIMULATED_METRICS[metric]
         text = (
             f"{text} at {reference['stroke_rate_spm']:g} spm and thrust scale "
@@ -235,9 +236,12 @@ def reference_rate(spec: ModelSpec, rate_spm=None) -> float:
     return rate
 
 
-def _simulated(post, spec: ModelSpec, metric: str, rate_spm, source):
-    """[chain, draw, athlete] values of a simulated metric, the reference condition and the
-    number of athlete-draws whose steady stroke failed."""
+def simulated_metric(post, spec: ModelSpec, metric: str, rate_spm=None, source=None, thrust=None):
+    """[chain, draw, athlete] values of a simulated metric (one of :data:`SIMULATED_METRICS`)
+    for the natural-scale draws in the dataset ``post``, the reference condition and the
+    number of athlete-draws whose steady stroke failed. ``thrust``: the reference thrust scale,
+    default the cohort's median in ``post`` (a calibration study passes its draws' to the
+    truth's)."""
     rate = reference_rate(spec, rate_spm)
     chains, draws, n = post.sizes["chain"], post.sizes["draw"], post.sizes["athlete"]
     values = {
@@ -245,7 +249,8 @@ def _simulated(post, spec: ModelSpec, metric: str, rate_spm, source):
         for k, x in athlete_values(post, spec, source).items()
         if k != "thrust_scale"  # set to the reference below
     }
-    thrust = _reference_thrust(post, spec)
+    if thrust is None:
+        thrust = _reference_thrust(post, spec)
     v, v_clean, w_dist, valid = _reference_strokes(values, rate, thrust, spec)
     out = {
         "seconds_lost": RACE_DISTANCE / v - RACE_DISTANCE / v_clean,

@@ -22,8 +22,10 @@ from ._model import cohort_data as cohort_data
 from ._model import features_at as features_at
 from ._model import params_at as params_at
 from ._model import predict_features as predict_features
+from ._model import prior_draws as prior_draws
 from ._model import rowing_model as rowing_model
 from ._model import to_natural as to_natural
+from ._model import to_sampling as to_sampling
 from ._nuts import CHAIN_AXIS as CHAIN_AXIS
 from ._nuts import nuts_chain as nuts_chain
 from ._posterior import load_datatree as load_datatree

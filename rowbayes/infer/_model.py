@@ -275,6 +275,12 @@ def to_natural(transform: str, u):
     return _inverse(transform, u)
 
 
+def to_sampling(transform: str, x):
+    """A parameter's value on the config's ``transform`` scale (where NUTS samples it and its
+    prior is Normal) from its natural value: the inverse of :func:`to_natural`."""
+    return _forward(transform, x)
+
+
 #: Parameters that leave a stroke's kinematics (forcing and pitch) an exact affine function of
 #: their values (see :class:`rowbayes.sim.KinematicsBasis`): drag, blend and thrust level; and
 #: the drive fraction, to second order about each pair's measured one.

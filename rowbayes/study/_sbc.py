@@ -3,11 +3,20 @@
 If the inference is calibrated, the rank of each true parameter among (thinned) posterior
 draws is uniform on 0..L over replicates (Talts et al. 2018), and every central interval
 covers the truth at its nominal rate.
+
+Replicate i draws its parameters and data, and runs its chains, from the key
+``fold_in(key(seed), i)``: its result does not depend on which replicates it is run with. A
+batch of replicates runs as one vectorized NUTS (:class:`_Fit`, compiled once and reused for
+every batch of the same size); :func:`sbc` runs one batch, :func:`sbc_study` runs chunks of
+``chunk`` replicates as the units of work of a resumable study on any executor backend.
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
 from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 from functools import partial
 
 import jax
@@ -15,13 +24,399 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 from jax.flatten_util import ravel_pytree
-from numpyro.infer import Predictive, init_to_median
-from numpyro.infer.util import initialize_model
+from numpyro.handlers import substitute, trace
+from numpyro.infer import Predictive
+from numpyro.infer.util import constrain_fn, potential_energy
 from scipy import stats
 
-from ..infer import CHAIN_AXIS, CohortData, ModelSpec, nuts_chain, rowing_model
+from .._errors import InputError
+from ..infer import (
+    CHAIN_AXIS,
+    CohortData,
+    ModelSpec,
+    cohort_data,
+    nuts_chain,
+    prior_draws,
+    rowing_model,
+    to_sampling,
+)
+from ._executor import require_float64, run_tasks
 
-__all__ = ["SBCResult", "sbc", "rank_uniformity", "interval_coverage", "binomial_range"]
+__all__ = [
+    "SBCResult",
+    "sbc",
+    "sbc_study",
+    "rank_uniformity",
+    "pit_uniformity",
+    "interval_coverage",
+    "binomial_range",
+    "LEVELS",
+]
+
+#: Nominal levels of the central intervals whose coverage a study reports.
+LEVELS = (0.5, 0.8, 0.9, 0.95)
+#: Test quantities beside the per-athlete parameters.
+LOG_LIKELIHOOD = "log_likelihood"
+METRIC = "seconds_lost"
+#: ``fold_in`` datum of the key of the chains' common start; no replicate index reaches it.
+_START_DATUM = 2**32 - 1
+
+
+def replicate_key(seed: int, i):
+    """Replicate ``i``'s key: its prior draw and its chains' keys come from it alone."""
+    return jax.random.fold_in(jax.random.key(seed), i)
+
+
+class _Prior:
+    """The generating program: ``prior(keys [n]) -> sites``, every site of the model of
+    ``spec`` drawn from its prior for each key, ``obs`` with masked cells set to 0."""
+
+    def __init__(self, data: CohortData, spec: ModelSpec):
+        generate = partial(rowing_model, data, spec)
+        mask = jnp.asarray(data.mask)
+
+        def one(key):
+            sites = {k: v[0] for k, v in Predictive(generate, num_samples=1)(key).items()}
+            return {**sites, "obs": jnp.where(mask, sites["obs"], 0.0)}
+
+        self._run = jax.jit(jax.vmap(one))
+
+    def __call__(self, keys):
+        return self._run(keys)
+
+
+class _Fit:
+    """The fitting program: ``fit(keys [n], obs [n, ...], truth sites) -> (draws,
+    divergences [n], truth's log-likelihood [n])``, NumPy arrays; ``draws``: name -> [n,
+    chain, draw, ...] natural-scale values of every free parameter of ``fit_spec`` and the
+    log-likelihood of the replicate's data at each draw.
+
+    All replicates and chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the
+    chain of :func:`rowbayes.infer.nuts_chain`, its warmup pooling each replicate's chains)
+    under ``jax.vmap`` with the observations a traced argument: one compilation, and one
+    batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a call
+    per lane. Lanes step in lockstep, so each transition costs the longest tree among them:
+    ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition, only a shorter
+    one). Each chain starts at the median of its own 15 prior draws (from a key of ``seed``,
+    the same for every replicate), as ``fit_nuts`` starts.
+
+    The log-likelihood is the fitted model's (with the error budget's offsets integrated
+    out, as the fit conditions on them): a function of the parameters and the data, so a
+    test quantity of SBC as any parameter is.
+    """
+
+    def __init__(
+        self,
+        data: CohortData,
+        fit_spec: ModelSpec,
+        *,
+        warmup: int,
+        draws: int,
+        chains: int,
+        target_accept: float,
+        max_tree_depth: int,
+        seed: int,
+    ):
+        self.free = tuple(ps.name for ps in fit_spec.parameters if ps.level != "fixed")
+        key = jax.random.fold_in(jax.random.key(seed), _START_DATUM)
+        init = prior_draws(key, data, fit_spec, 15 * chains).initial_params(chains)
+        self.latent = tuple(init)
+        _, unravel = ravel_pytree({k: jnp.asarray(v[0]) for k, v in init.items()})
+        start = jnp.stack(
+            [ravel_pytree({k: v[c] for k, v in init.items()})[0] for c in range(chains)]
+        )
+        args = (data, fit_spec)
+
+        def log_likelihood(sites, y):
+            model = substitute(partial(rowing_model, data, fit_spec), data=sites)
+            total = jnp.zeros((), start.dtype)
+            for site in trace(model).get_trace(obs=y).values():
+                if site["type"] == "sample" and site["is_observed"]:
+                    lp = site["fn"].log_prob(site["value"])
+                    if site.get("mask") is not None:
+                        lp = jnp.where(site["mask"], lp, 0.0)
+                    total = total + jnp.sum(lp)
+            return total
+
+        def one(key, y, truth):
+            kwargs = {"obs": y}
+
+            def values(x):
+                sites = constrain_fn(rowing_model, args, kwargs, unravel(x), True)
+                return {
+                    **{k: sites[k] for k in self.free},
+                    LOG_LIKELIHOOD: log_likelihood({k: sites[k] for k in self.latent}, y),
+                }
+
+            chain = nuts_chain(
+                lambda x: potential_energy(rowing_model, args, kwargs, unravel(x)),
+                start.shape[1],
+                warmup=warmup,
+                draws=draws,
+                target_accept=target_accept,
+                max_tree_depth=max_tree_depth,
+                values=values,
+            )
+            keys = jax.random.split(key, chains)
+            out = jax.vmap(chain, axis_name=CHAIN_AXIS)(keys, start)
+            return out["values"], out["stats"]["diverging"].sum(), log_likelihood(truth, y)
+
+        self._run = jax.jit(jax.vmap(one))
+
+    def __call__(self, keys, obs, truth):
+        truth = {k: truth[k] for k in self.latent}
+        return jax.tree.map(np.asarray, self._run(keys, obs, truth))
+
+
+def _replicates(prior: _Prior, fit: _Fit, seed: int, indices: np.ndarray):
+    """Replicates ``indices``: (truth, draws, divergences) as NumPy arrays [replicate, ...];
+    ``truth``: every free parameter's natural value and the log-likelihood at them."""
+    keys = jax.vmap(lambda i: jax.random.split(replicate_key(seed, i)))(
+        jnp.asarray(indices, jnp.uint32)
+    )
+    sites = prior(keys[:, 0])
+    draws, divergences, truth_ll = fit(keys[:, 1], sites["obs"], sites)
+    truth = {k: np.asarray(sites[k]) for k in fit.free}
+    return {**truth, LOG_LIKELIHOOD: truth_ll}, draws, divergences
+
+
+def _check_same_structure(spec: ModelSpec, fit_spec: ModelSpec) -> None:
+    """The fitted spec may differ from the generating one in its priors, not in its sites."""
+    shape = [(p.name, p.level, p.transform, p.centered) for p in spec.parameters]
+    if shape != [(p.name, p.level, p.transform, p.centered) for p in fit_spec.parameters] or (
+        spec.features,
+        spec.likelihood,
+        spec.discrepancy is None,
+    ) != (fit_spec.features, fit_spec.likelihood, fit_spec.discrepancy is None):
+        raise ValueError(
+            "fit_spec must have the generating spec's parameters (names, levels, transforms, "
+            "parametrisation), features and likelihood; only priors and values may differ"
+        )
+
+
+def _thinned(x: np.ndarray, *, ess: float | None = None, n_ranks: int | None = None):
+    """The draws ranks are taken among, from ``x`` [chain, draw, ...]: ``n_ranks`` evenly
+    spaced over all draws, or every t-th draw of each chain with t = ceil(chains · draws /
+    ess), so that about ``ess`` nearly independent draws are kept (Talts et al. 2018, §5).
+    Returns [kept, ...]."""
+    chains, draws = x.shape[:2]
+    flat = x.reshape(chains * draws, *x.shape[2:])
+    if n_ranks is not None:
+        return flat[np.linspace(0, chains * draws - 1, n_ranks).round().astype(int)]
+    t = 1 if not np.isfinite(ess) or ess <= 0 else max(1, math.ceil(chains * draws / ess))
+    return x[:, ::t].reshape(-1, *x.shape[2:])
+
+
+@dataclass(frozen=True, eq=False)
+class SBCJob:
+    """Everything a worker needs to run chunks of a study (picklable): the design table and
+    specs, and the sampler settings."""
+
+    table: pd.DataFrame
+    spec: ModelSpec
+    fit_spec: ModelSpec
+    seed: int
+    replicates: int
+    chunk: int
+    warmup: int
+    draws: int
+    chains: int
+    target_accept: float
+    max_tree_depth: int
+    metric: bool
+
+
+#: This process's compiled programs (a worker runs many chunks of one study; a test runs
+#: several studies on one design), a few of each kind, by what they are built from.
+_CACHE: dict[str, dict] = {"data": {}, "prior": {}, "fit": {}}
+_CACHED = 3
+
+
+def _cached(kind: str, key, make):
+    store = _CACHE[kind]
+    if key not in store:
+        while len(store) >= _CACHED:
+            store.pop(next(iter(store)))
+        store[key] = make()
+    return store[key]
+
+
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part if isinstance(part, bytes) else repr(part).encode())
+    return h.hexdigest()
+
+
+def _data_digest(data: CohortData) -> str:
+    """What a compiled program's constants are made of (equal data: one program)."""
+    arrays = [data.obs, data.mask, data.stroke_athlete, data.stroke_pair, data.pair_athlete]
+    arrays += [data.pair_rate, data.feature_scale, data.feature_level]
+    if data.pair_drive_fraction is not None:
+        arrays.append(data.pair_drive_fraction)
+    blobs = [np.ascontiguousarray(a).tobytes() for a in arrays]
+    return _digest(data.athlete_ids, data.features, *blobs)
+
+
+def _programs(job: SBCJob) -> tuple[CohortData, _Prior, _Fit]:
+    table_key = _digest(
+        pd.util.hash_pandas_object(job.table, index=False).to_numpy().tobytes(), job.fit_spec
+    )
+    data = _cached(
+        "data", table_key, lambda: cohort_data(job.table, job.fit_spec, source="design table")
+    )
+    data_key = _data_digest(data)
+    prior = _cached("prior", (data_key, repr(job.spec)), lambda: _Prior(data, job.spec))
+    settings = (job.warmup, job.draws, job.chains, job.target_accept, job.max_tree_depth)
+    fit = _cached(
+        "fit",
+        (data_key, repr(job.fit_spec), settings, job.seed),
+        lambda: _Fit(
+            data,
+            job.fit_spec,
+            warmup=job.warmup,
+            draws=job.draws,
+            chains=job.chains,
+            target_accept=job.target_accept,
+            max_tree_depth=job.max_tree_depth,
+            seed=job.seed,
+        ),
+    )
+    return data, prior, fit
+
+
+def sbc_chunk(job: SBCJob, index: int) -> pd.DataFrame:
+    """The rows of replicates ``index · chunk`` … (at most ``chunk`` of them) of the study
+    ``job``: the unit of work of :func:`sbc_study` (see :func:`_replicate_rows` for the
+    columns). A short last chunk is padded with copies of its last replicate, so that every
+    chunk runs the same compiled program; the copies are dropped."""
+    require_float64()
+    data, prior, fit = _programs(job)
+    start = index * job.chunk
+    stop = min(start + job.chunk, job.replicates)
+    idx = np.minimum(np.arange(start, start + job.chunk), stop - 1)
+    truth, draws, divergences = _replicates(prior, fit, job.seed, idx)
+    rows = []
+    for j, r in enumerate(range(start, stop)):
+        rows += _replicate_rows(
+            job.fit_spec,
+            data.athlete_ids,
+            r,
+            {k: v[j] for k, v in truth.items()},
+            {k: v[j] for k, v in draws.items()},
+            int(divergences[j]),
+            seed=job.seed,
+            metric=job.metric,
+        )
+    return pd.DataFrame(rows)
+
+
+def _replicate_rows(
+    spec: ModelSpec,
+    athletes,
+    replicate: int,
+    truth: dict,
+    draws: dict,
+    divergences: int,
+    *,
+    seed: int,
+    metric: bool = True,
+    n_ranks: int | None = None,
+) -> list[dict]:
+    """One replicate's rows, one per (quantity, athlete): each per-athlete parameter of
+    ``spec``, the log-likelihood (athlete "") and, with ``metric``, the ranking metric
+    (seconds lost per 2000 m, :func:`rowbayes.decide.simulated_metric`).
+
+    Columns: ``truth`` (natural scale), ``truth_sampling``, ``mean`` and ``sd`` (posterior, on
+    the sampling scale: log α, not α), ``z`` = (mean − truth) / sd, ``contraction`` = 1 −
+    sd² / prior sd² (parameters only), ``rank`` (kept draws below the truth, 0 …
+    ``n_ranks``), ``pit`` = (rank + U) / (n_ranks + 1) with U ~ Uniform(0, 1) seeded by
+    (seed, replicate): uniform on (0, 1) when the ranks are, whatever ``n_ranks`` each
+    replicate kept; ``covered_50`` … ``covered_95`` (the central intervals of all draws);
+    ``lo90``, ``hi90`` (natural scale); and the replicate's ``divergences``, ``rhat_max`` and
+    ``ess_min`` (over its parameters and log-likelihood, on the sampling scale).
+    ``n_ranks`` given: that many draws, evenly spaced, instead of thinning to the ESS.
+    """
+    from arviz_stats.base import array_stats
+
+    quantities = []  # (name, athlete index or None, truth, truth on sampling scale, draws)
+    for ps in spec.parameters:
+        if ps.level != "athlete":
+            continue
+        x = np.asarray(draws[ps.name], float)  # [chain, draw, athlete]
+        t = np.asarray(truth[ps.name], float)
+        u, tu = np.asarray(to_sampling(ps.transform, x)), np.asarray(to_sampling(ps.transform, t))
+        for a in range(len(athletes)):
+            quantities.append((ps.name, a, t[a], tu[a], u[..., a], x[..., a], ps.prior_sd))
+    ll = np.asarray(draws[LOG_LIKELIHOOD], float)
+    tll = float(truth[LOG_LIKELIHOOD])
+    quantities.append((LOG_LIKELIHOOD, None, tll, tll, ll, ll, None))
+    sampled = np.stack([q[4] for q in quantities])  # [quantity, chain, draw]
+    ess = array_stats.ess(sampled, chain_axis=1, draw_axis=2, method="bulk")
+    rhat = array_stats.rhat(sampled, chain_axis=1, draw_axis=2)
+    ess_min = float(np.nanmin(ess)) if np.isfinite(ess).any() else float("nan")
+    rhat_max = float(np.nanmax(rhat)) if np.isfinite(rhat).any() else float("nan")
+    if metric:
+        for a, (tm, xm) in enumerate(_metric_values(spec, truth, draws, len(athletes))):
+            quantities.append((METRIC, a, tm, tm, xm, xm, None))
+    rng = np.random.default_rng([seed, replicate])
+    rows = []
+    for name, a, t, tu, u, x, prior_sd in quantities:
+        kept = _thinned(u, ess=ess_min, n_ranks=n_ranks)
+        finite = bool(np.isfinite(u).all() and np.isfinite(tu))
+        rank = int((kept < tu).sum())
+        jitter = rng.uniform()
+        mean, sd = float(u.mean()), float(u.std(ddof=1))
+        row = {
+            "replicate": replicate,
+            "quantity": name,
+            "athlete": "" if a is None else athletes[a],
+            "truth": float(t),
+            "truth_sampling": float(tu),
+            "mean": mean,
+            "sd": sd,
+            "z": (mean - tu) / sd if sd > 0 else float("nan"),
+            "contraction": 1.0 - sd**2 / prior_sd**2 if prior_sd else float("nan"),
+            "rank": rank if finite else -1,
+            "n_ranks": len(kept),
+            "pit": (rank + jitter) / (len(kept) + 1) if finite else float("nan"),
+        }
+        for level in LEVELS:
+            lo, hi = np.quantile(u, [(1 - level) / 2, (1 + level) / 2])
+            row[f"covered_{round(100 * level)}"] = bool(lo <= tu <= hi) if finite else False
+        row["lo90"], row["hi90"] = (float(q) for q in np.quantile(x, [0.05, 0.95]))
+        row.update(divergences=divergences, rhat_max=rhat_max, ess_min=ess_min)
+        rows.append(row)
+    return rows
+
+
+def _metric_values(spec: ModelSpec, truth: dict, draws: dict, n_athletes: int):
+    """Per athlete: (the truth's, the draws' [chain, draw]) seconds lost per 2000 m at the
+    reference condition of the ranking (the preset's rate, the draws' median thrust scale)."""
+    import xarray as xr
+
+    from ..decide import simulated_metric
+
+    spec = dc_replace(spec, source="")  # the compiled simulator is keyed on the spec
+
+    def dataset(vals, chains, n):
+        out = {}
+        for ps in spec.parameters:
+            if ps.level == "fixed":
+                continue
+            v = np.asarray(vals[ps.name], float).reshape(chains, n, -1)
+            if ps.level == "athlete":
+                out[ps.name] = (("chain", "draw", "athlete"), v)
+            else:
+                out[ps.name] = (("chain", "draw"), v[..., 0])
+        return xr.Dataset(out, coords={"athlete": np.arange(n_athletes)})
+
+    chains, n = np.asarray(draws[LOG_LIKELIHOOD]).shape
+    post, reference, _ = simulated_metric(dataset(draws, chains, n), spec, METRIC)
+    true, _, _ = simulated_metric(
+        dataset(truth, 1, 1), spec, METRIC, thrust=reference["thrust_scale"]
+    )
+    return [(float(true[0, 0, a]), post[..., a]) for a in range(n_athletes)]
 
 
 @dataclass(frozen=True)
@@ -52,76 +447,45 @@ def sbc(
     max_tree_depth: int = 6,
 ) -> SBCResult:
     """Run ``replicates`` prior -> data -> NUTS fits on the design of ``data`` (its athletes,
-    strokes and rate bins; its observed values are not used).
+    strokes and rate bins; its observed values are not used), as one batch of the program
+    :func:`sbc_study` runs in chunks (:class:`_Prior`, :class:`_Fit`; replicate i from
+    :func:`replicate_key` (seed, i)).
 
-    All replicates and chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the
-    chain of :func:`rowbayes.infer._nuts.nuts_chain`, its warmup pooling each replicate's
-    chains) under ``jax.vmap`` with the observations a traced argument: one compilation, and
-    one batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a
-    call per lane.
     Per-athlete parameters (natural scale) are ranked among ``n_ranks`` draws taken evenly
     from the ``chains × draws`` posterior draws.
-
-    Lanes step in lockstep, so each transition costs the longest tree among them:
-    ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition, only a
-    shorter one).
     """
     total = chains * draws
     if n_ranks > total:
         raise ValueError(f"n_ranks={n_ranks} exceeds the {total} posterior draws")
-    names = [p.name for p in spec.parameters if p.level == "athlete"]
-    model = partial(rowing_model, data, spec)
-    k_prior, k_init, k_fit = jax.random.split(jax.random.key(seed), 3)
-    prior = Predictive(model, num_samples=replicates)(k_prior, obs=None)
-    mask = jnp.asarray(data.mask)
-    obs = jnp.where(mask[None], prior["obs"], 0.0)  # [replicate, stroke, feature]
-    info = initialize_model(
-        k_init,
-        model,
-        init_strategy=init_to_median(num_samples=15),
-        dynamic_args=True,
-        model_kwargs={"obs": obs[0]},
+    fit = _Fit(
+        data,
+        spec,
+        warmup=warmup,
+        draws=draws,
+        chains=chains,
+        target_accept=target_accept,
+        max_tree_depth=max_tree_depth,
+        seed=seed,
     )
-    flat0, unravel = ravel_pytree(info.param_info.z)
-
-    def one_replicate(keys, y):
-        post = info.postprocess_fn(obs=y)
-        chain = nuts_chain(
-            lambda x: info.potential_fn(obs=y)(unravel(x)),
-            flat0.size,
-            warmup=warmup,
-            draws=draws,
-            target_accept=target_accept,
-            max_tree_depth=max_tree_depth,
-            values=lambda x: {k: v for k, v in post(unravel(x)).items() if k in names},
-        )
-        out = jax.vmap(chain, in_axes=(0, None), axis_name=CHAIN_AXIS)(keys, flat0)
-        return out["values"], out["stats"]["diverging"].sum()
-
-    keys = jax.random.split(k_fit, replicates * chains).reshape(replicates, chains)
-    post, diverging = jax.jit(jax.vmap(one_replicate))(keys, obs)  # [replicate, chain, ...]
-    pick = np.linspace(0, total - 1, n_ranks).round().astype(int)
+    truth, post, diverging = _replicates(_Prior(data, spec), fit, seed, np.arange(replicates))
     rows = []
-    for name in names:
-        x = np.asarray(post[name]).reshape(replicates, total, -1)  # [replicate, draw, athlete]
-        truth = np.asarray(prior[name])  # [replicate, athlete]
-        lo, hi = np.quantile(x, [0.05, 0.95], axis=1)
-        rank = (x[:, pick] < truth[:, None, :]).sum(axis=1)
-        for r in range(replicates):
-            for a, athlete in enumerate(data.athlete_ids):
-                rows.append(
-                    {
-                        "replicate": r,
-                        "parameter": name,
-                        "athlete": athlete,
-                        "truth": float(truth[r, a]),
-                        "rank": int(rank[r, a]),
-                        "lo90": float(lo[r, a]),
-                        "hi90": float(hi[r, a]),
-                        "covered": bool(lo[r, a] <= truth[r, a] <= hi[r, a]),
-                    }
-                )
-    table = pd.DataFrame(rows).sort_values(["replicate", "parameter"], kind="stable")
+    for r in range(replicates):
+        rows += _replicate_rows(
+            spec,
+            data.athlete_ids,
+            r,
+            {k: v[r] for k, v in truth.items()},
+            {k: v[r] for k, v in post.items()},
+            int(diverging[r]),
+            seed=seed,
+            metric=False,
+            n_ranks=n_ranks,
+        )
+    table = pd.DataFrame(rows)
+    table = table[table["quantity"] != LOG_LIKELIHOOD].rename(
+        columns={"quantity": "parameter", "covered_90": "covered"}
+    )
+    table = table[["replicate", "parameter", "athlete", "truth", "rank", "lo90", "hi90", "covered"]]
     return SBCResult(table.reset_index(drop=True), n_ranks, np.asarray(diverging))
 
 
@@ -159,5 +523,107 @@ def interval_coverage(result: SBCResult) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def sbc_study(spec, table, folder, *, progress=True, **options):
-    raise NotImplementedError  # placeholder on the branch: being written
+def pit_uniformity(pit: np.ndarray, bins: int = 10) -> float:
+    """p-value of a chi-square test that ``pit`` values are uniform on (0, 1), in ``bins``
+    equal-width bins: the test of ranks out of a different number of kept draws per
+    replicate, each made continuous as (rank + U) / (L + 1) with a seeded U ~ Uniform(0, 1)
+    (uniform exactly when the rank is uniform on 0 … L)."""
+    pit = np.asarray(pit, float)
+    pit = pit[np.isfinite(pit)]
+    counts = np.bincount(np.minimum((pit * bins).astype(int), bins - 1), minlength=bins)
+    return float(stats.chisquare(counts).pvalue)
+
+
+def design_table(table: pd.DataFrame, athletes: int | None, strokes: int | None) -> pd.DataFrame:
+    """The design a study simulates: the table's first ``athletes`` athletes (by id) and each
+    one's first ``strokes`` strokes (all of them where None)."""
+    if "athlete_id" not in table.columns:
+        raise InputError("missing column", column="athlete_id", fix="use a table from analyze")
+    ids = sorted(table["athlete_id"].astype(str).unique())
+    if athletes is not None:
+        if athletes > len(ids):
+            raise InputError(
+                f"--athletes {athletes}: the table has only {len(ids)} athletes",
+                fix=f"give at most {len(ids)}",
+            )
+        ids = ids[:athletes]
+    out = table[table["athlete_id"].astype(str).isin(ids)]
+    if strokes is not None:
+        out = out.groupby("athlete_id", sort=False).head(strokes)
+    return out.reset_index(drop=True)
+
+
+def sbc_study(
+    spec: ModelSpec,
+    table: pd.DataFrame,
+    folder,
+    *,
+    progress: bool = True,
+    seed: int = 0,
+    replicates: int = 100,
+    athletes: int | None = None,
+    strokes: int | None = None,
+    chains: int = 2,
+    draws: int = 100,
+    warmup: int = 150,
+    chunk: int = 8,
+    backend: str = "vmap",
+    workers: int = 2,
+    scheduler: str | None = None,
+    fit_spec: ModelSpec | None = None,
+    target_accept: float = 0.9,
+    max_tree_depth: int = 6,
+    metric: bool = True,
+) -> str:
+    """Simulation-based calibration of ``spec`` on the design of ``table``, written to
+    ``folder`` (a :class:`~rowbayes.study.StudyFolder`); returns the Markdown summary.
+
+    ``replicates`` replicates, in chunks of ``chunk`` (each one vectorized NUTS, see
+    :class:`_Fit`), are the units of work of the executor (``backend``: ``vmap``,
+    ``processes`` or ``dask``, see :mod:`rowbayes.study._executor`); each finished chunk is
+    written to ``folder.parts`` at once, and a rerun with the same settings skips the
+    finished ones and gives the same results. ``fit_spec``: fit with another config than the
+    one generating the data (the same sites, other priors): a deliberately mis-specified
+    study, whose ranks must not be uniform. ``metric``: rank the ranking metric (seconds lost
+    per 2000 m) too.
+
+    Writes ``ranks.csv`` (one row per replicate, quantity and athlete: see
+    :func:`_replicate_rows`), ``replicates.csv``, ``coverage.csv``, ``uniformity.csv``,
+    ``plots/pit_ecdf.png``, ``plots/z_contraction.png``, ``summary.md`` and ``summary.json``.
+    """
+    from ._sbc_report import write_sbc_outputs
+
+    if scheduler is not None:
+        backend = "dask"
+    design = design_table(table, athletes, strokes)
+    cohort_data(design, spec, source="design table")  # a bad design fails here, not in a worker
+    job = SBCJob(
+        design,
+        dc_replace(spec, source=""),
+        dc_replace(fit_spec or spec, source=""),
+        seed=seed,
+        replicates=replicates,
+        chunk=min(chunk, replicates),
+        warmup=warmup,
+        draws=draws,
+        chains=chains,
+        target_accept=target_accept,
+        max_tree_depth=max_tree_depth,
+        metric=metric,
+    )
+    n_chunks = math.ceil(replicates / job.chunk)
+    tasks = {f"chunk-{k:05d}": (job, k) for k in range(n_chunks)}
+    parts = run_tasks(
+        sbc_chunk,
+        tasks,
+        folder,
+        backend=backend,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        desc="sbc chunks",
+    )
+    ranks = pd.concat(list(parts.values()), ignore_index=True)
+    return write_sbc_outputs(
+        ranks, folder, job.fit_spec, misspecified=fit_spec is not None and fit_spec != spec
+    )

@@ -1,0 +1,205 @@
+"""`rowbayes design sbc`: the calibration study, its resume, its backends and its command.
+
+One tiny design (2 athletes x 5 strokes of the shipped misspecified cohort, the shipped hull
+IMU config, 2 chains of 60 warmup + 50 draws, chunks of 4 replicates) so that every study
+here shares one compiled sampler: the correctly specified study, the mis-specified one (its
+data drawn from another prior, fitted with the shipped config), the resumed one and the
+command. The Dask worker compiles its own.
+
+Statistical bounds: with 40 replicates x 2 athletes = 80 ranks per parameter, a calibrated
+fit's chi-square p-value is below 1e-3 with probability 1e-3 per quantity (7 quantities:
+under 1 % for the study, at a fixed seed either always or never); its covered count at each
+level lies in the central 99.9 % binomial range except with probability 1e-3 per (quantity,
+level). The athletes of one replicate share its population parameters, which the binomial
+range ignores; with 2 athletes per replicate the correlation is small next to the margin.
+"""
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rowbayes.cli import main
+from rowbayes.infer import load_model_spec
+from rowbayes.infer._config import Normal
+from rowbayes.study import LEVELS, StudyFolder, binomial_range, sbc_study
+
+MODELS = Path(__file__).parents[1] / "models"
+CONFIG = MODELS / "seed_hull_imu.toml"
+COHORT = Path(__file__).parent / "data" / "misspecified_cohort" / "features.csv"
+REPLICATES = 40
+OPTIONS = dict(
+    seed=0,
+    replicates=REPLICATES,
+    athletes=2,
+    strokes=5,
+    chains=2,
+    draws=50,
+    warmup=60,
+    chunk=4,
+)
+PARAMETERS = ("alpha", "recovery_blend", "thrust_scale", "drive_fraction", "beta")
+
+
+def _ranks(folder):
+    out = pd.read_csv(folder.path / "ranks.csv", dtype={"athlete": str})
+    return out.fillna({"athlete": ""})  # the cohort-level quantities' athlete is ""
+
+
+def _table():
+    return pd.read_csv(COHORT, dtype={"athlete_id": str})
+
+
+def _run(path, spec, fit_spec=None, **changes):
+    options = {**OPTIONS, **changes}
+    settings = {k: v for k, v in options.items() if k not in ("backend", "workers")}
+    folder = StudyFolder(path, "sbc", settings | {"fit": fit_spec is not None})
+    text = sbc_study(spec, _table(), folder, progress=False, fit_spec=fit_spec, **options)
+    return folder, text
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_model_spec(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def calibrated(spec, tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("sbc") / "study", spec)
+
+
+def test_ranks_uniform_and_intervals_cover_when_correctly_specified(calibrated):
+    folder, text = calibrated
+    ranks = _ranks(folder)
+    assert set(ranks["quantity"]) == {*PARAMETERS, "log_likelihood", "seconds_lost"}
+    assert ranks["replicate"].nunique() == REPLICATES
+    summary = json.loads((folder.path / "summary.json").read_text())
+    assert set(summary["parameters"]) == set(PARAMETERS)
+    assert set(summary["test_quantities"]) == {"log_likelihood", "seconds_lost"}
+    for group in ("parameters", "test_quantities"):
+        for name, entry in summary[group].items():
+            assert entry["rank_p_value"] > 1e-3, (name, entry)
+    cov = pd.read_csv(folder.path / "coverage.csv")
+    for _, row in cov.iterrows():
+        lo, hi = binomial_range(int(row.intervals), float(row.level), 0.999)
+        assert lo <= row.covered <= hi, row.to_dict()
+    assert sorted(cov["level"].unique()) == list(LEVELS)
+    # ranks are out of the draws kept after thinning to the ESS, never more than all draws
+    assert (ranks["n_ranks"] <= 2 * 50).all() and (ranks["rank"] <= ranks["n_ranks"]).all()
+    assert ((ranks["pit"] > 0) & (ranks["pit"] < 1)).all()
+    params = ranks[ranks["quantity"].isin(PARAMETERS)]
+    assert params["contraction"].notna().all() and (params["contraction"] < 1).all()
+    # the drive fraction is pinned down by the strokes; alpha is the prior's (docs/inference.md)
+    med = params.groupby("quantity")["contraction"].median()
+    assert med["drive_fraction"] > 0.8 > 0.3 > med["alpha"]
+    for name in ("ranks.csv", "coverage.csv", "uniformity.csv", "replicates.csv", "summary.md"):
+        assert (folder.path / name).is_file(), name
+    for name in ("pit_ecdf.png", "z_contraction.png"):
+        assert (folder.path / "plots" / name).stat().st_size > 10_000, name
+    assert "Simulation-based calibration" in text and "alpha" in text
+    assert sorted(p.name for p in folder.parts.iterdir()) == [
+        f"chunk-{k:05d}.parquet" for k in range(REPLICATES // 4)
+    ]
+
+
+def test_ranks_not_uniform_when_misspecified(spec, tmp_path):
+    """Data drawn with alpha's population location 2 of its prior sds (1.0 on the log scale)
+    above the fitted config's: alpha is barely informed by these strokes (contraction about
+    0.1), so its posterior stays near the fitted prior and the truths sit in its upper tail.
+    If the posterior were the fitted prior exactly, a truth would rank above the 90th
+    percentile with probability about 0.5 instead of 0.1: 40 of 80 ranks in the top bin
+    where 8 are expected, a chi-square statistic over 100 (p < 1e-15); the test asks for
+    p < 1e-3."""
+    params = list(spec.parameters)
+    k = [p.name for p in params].index("alpha")
+    loc = params[k].loc
+    params[k] = replace(params[k], loc=Normal(loc.loc + 2 * loc.scale, loc.scale))
+    generating = replace(spec, parameters=tuple(params))
+    folder, text = _run(tmp_path / "mis", generating, fit_spec=spec)
+    summary = json.loads((folder.path / "summary.json").read_text())
+    assert summary["parameters"]["alpha"]["rank_p_value"] < 1e-3, summary["parameters"]["alpha"]
+    assert "**no**" in text and "mis-specified" in text
+
+
+def test_resume_after_an_interrupt_gives_identical_results(calibrated, spec, tmp_path):
+    folder, _ = calibrated
+    copy = tmp_path / "resumed"
+    shutil.copytree(folder.path, copy)
+    for name in ("ranks.csv", "summary.json"):
+        (copy / name).unlink()
+    lost = copy / "parts" / "chunk-00003.parquet"
+    lost.unlink()  # the chunk that was running when the study was interrupted
+    again, _ = _run(copy, spec)
+    assert lost.is_file()
+    before = pd.read_parquet(folder.part("chunk-00003"))
+    pd.testing.assert_frame_equal(pd.read_parquet(lost), before)
+    assert (again.path / "summary.json").read_text() == (folder.path / "summary.json").read_text()
+    pd.testing.assert_frame_equal(
+        pd.read_csv(again.path / "ranks.csv"), pd.read_csv(folder.path / "ranks.csv")
+    )
+
+
+def test_dask_local_cluster_gives_the_in_process_numbers(calibrated, spec, tmp_path):
+    """Eight replicates (two chunks) on a Dask LocalCluster of one worker process against the
+    same eight in this process: replicate i depends only on (seed, i) and the chunk size."""
+    pytest.importorskip("distributed")
+    dask, _ = _run(tmp_path / "dask", spec, replicates=8, backend="dask", workers=1)
+    local, _ = _run(tmp_path / "local", spec, replicates=8)
+    assert (dask.path / "summary.json").read_text() == (local.path / "summary.json").read_text()
+    a, b, full = _ranks(dask), _ranks(local), _ranks(calibrated[0])
+    c = full[full["replicate"] < 8].reset_index(drop=True)
+    for other in (b, c):
+        assert list(a.columns) == list(other.columns)
+        for col in a.columns:
+            if a[col].dtype.kind == "f":
+                assert np.allclose(a[col], other[col], rtol=1e-9, atol=0, equal_nan=True), col
+            else:
+                assert (a[col] == other[col]).all(), col
+
+
+def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = [
+        "design",
+        "sbc",
+        "--model",
+        str(CONFIG),
+        "--table",
+        str(COHORT),
+        "--athletes",
+        "2",
+        "--strokes",
+        "5",
+        "--replicates",
+        "4",
+        "--chunk",
+        "4",
+        "--warmup",
+        "60",
+        "--draws",
+        "50",
+        "--quiet",
+        "--out",
+    ]
+    assert main([*argv, str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["replicates"] == 4 and "alpha" in summary["parameters"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["study"] == "sbc" and "backend" not in manifest["settings"]
+    assert "Simulation-based calibration" in capsys.readouterr().out
+
+    bad = [*argv, str(tmp_path / "bad")]
+    bad[bad.index("--model") + 1] = str(tmp_path / "missing.toml")
+    assert main(bad) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rowbayes: error:") and "\n" not in err
+
+    other = tmp_path / "other"
+    StudyFolder(other, "protocol", {"seed": 0})
+    assert main([*argv, str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "something else than this study" in err and "\n" not in err
