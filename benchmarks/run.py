@@ -506,6 +506,61 @@ def measure_lineup(cfg: Config) -> str:
     )
 
 
+SBC_REPLICATES = 200
+SBC_PARALLEL_REPLICATES = 16  # processes / Dask: two chunks, one per worker
+SBC_TARGET_S = 600.0  # [s] the in-process study of 200 replicates, compile included
+
+
+def measure_design_sbc(cfg: Config) -> str:
+    """`rowbayes design sbc` of the seed hull-IMU config on 12 athletes x 10 strokes of the
+    misspecified cohort (2 chains, 150 warmup + 100 draws, chunks of 8): wall time per
+    replicate in-process (200 replicates), in 2 spawned processes and on a 2-worker Dask
+    LocalCluster (16 replicates each: one chunk per worker, each compiling its own sampler)."""
+    import pandas as pd
+
+    from rowbayes.infer import load_model_spec
+    from rowbayes.study import StudyFolder, sbc_study
+
+    root = Path(__file__).resolve().parents[1]
+    table = pd.read_csv(
+        root / "tests" / "data" / "misspecified_cohort" / "features.csv", dtype={"athlete_id": str}
+    )
+    spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
+    quick = cfg.min_time < 1.0
+    total = 24 if quick else SBC_REPLICATES
+    options = dict(seed=0, athletes=12, strokes=10, chains=2, draws=100, warmup=150, chunk=8)
+
+    def run(folder, replicates, backend):
+        t0 = time.perf_counter()
+        study = StudyFolder(folder, "sbc", {**options, "replicates": replicates})
+        sbc_study(
+            spec, table, study, progress=False, replicates=replicates, backend=backend,
+            workers=2, **options,
+        )  # fmt: skip
+        return time.perf_counter() - t0
+
+    jax.clear_caches()
+    with tempfile.TemporaryDirectory() as tmp:
+        first = run(Path(tmp) / "first", 8, "vmap")  # compile + one chunk
+        rest = run(Path(tmp) / "all", total, "vmap")  # the compiled program reused
+        n = SBC_PARALLEL_REPLICATES
+        procs = run(Path(tmp) / "procs", n, "processes")
+        dask = run(Path(tmp) / "dask", n, "dask")
+    steady = rest / total
+    whole = first + rest - 8 * steady  # one study of `total`, compile included
+    met = "met" if whole < SBC_TARGET_S else "NOT met"
+    return (
+        f"design sbc, 12 athletes x 10 strokes, 2 chains x 100 draws (+150 warmup), chunks of 8: "
+        f"in-process {total} replicates {whole:.0f} s incl. compile ({first - 8 * steady:.0f} s "
+        f"compile), {steady:.2f} s/replicate compiled; processes (2) {n} replicates {procs:.0f} s "
+        f"= {procs / n:.2f} s/replicate incl. start and compile; Dask LocalCluster (2) {n} "
+        f"replicates {dask:.0f} s = {dask / n:.2f} s/replicate incl. start and compile; "
+        f"target {total} in-process < {SBC_TARGET_S:.0f} s: {met}, "
+        f"ratio={(procs / n) / steady:.3f} (processes/in-process per replicate), "
+        f"{(dask / n) / steady:.3f} (Dask/in-process)"
+    )
+
+
 @dataclass(frozen=True)
 class Measure:
     name: str
@@ -525,6 +580,7 @@ MEASURES: list[Measure] = [
     Measure("misspecified_fit", measure_misspecified_fit),
     Measure("rank", measure_rank),
     Measure("lineup", measure_lineup),
+    Measure("design_sbc", measure_design_sbc),
 ]
 
 

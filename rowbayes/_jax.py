@@ -1,7 +1,7 @@
 """Global JAX settings of a rowbayes process: float64 and the persistent compilation cache.
 
-Made by the CLI entry, tests/conftest.py and the workers of a design study (a process or Dask
-worker runs the same settings as the CLI), never at import time.
+Made by the CLI entry and by the workers of a design study (a process or Dask worker runs the
+same settings as the CLI), never at import time; tests/conftest.py sets float64 itself.
 """
 
 from __future__ import annotations
