@@ -13,6 +13,7 @@ from ._metric import metric_names as metric_names
 from ._metric import reference_rate as reference_rate
 from ._metric import reference_stroke as reference_stroke
 from ._metric import seconds_lost as seconds_lost
+from ._metric import simulated_metric as simulated_metric
 from ._probabilities import BEST_SET_MASS as BEST_SET_MASS
 from ._probabilities import Ranking as Ranking
 from ._probabilities import mean_mcse as mean_mcse

@@ -277,8 +277,8 @@ def to_natural(transform: str, u):
 
 
 def to_sampling(transform: str, x):
-    """A parameter's value on the config's ``transform`` scale (log α, not α) from its
-    natural value: the inverse of :func:`to_natural`."""
+    """A parameter's value on the config's ``transform`` scale (where NUTS samples it and its
+    prior is Normal) from its natural value: the inverse of :func:`to_natural`."""
     return _forward(transform, x)
 
 
