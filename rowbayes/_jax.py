@@ -40,7 +40,7 @@ def configure_jax(host_devices: int | None = None) -> None:
                 file=sys.stderr,
             )
             return
-        jax.config.update("jaxcompilation_cache_dir", cache)
+        jax.config.update("jax_compilation_cache_dir", cache)
         # keep the small programs too (JAX's default keeps only those that took >= 1 s to
         # compile): a fit's prior draws and kinematics are dozens of them, ≈ 3 s in all
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

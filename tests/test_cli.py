@@ -136,10 +136,20 @@ def test_help_for_every_subcommand(capsys):
     from rowbayes.cli import _parser
 
     (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
-    assert set(sub.choices) == {"simulate", "figures", "analyze", "fit", "rank", "lineup", "demo"}
-    for cmd in sub.choices:
+    assert set(sub.choices) == {
+        "simulate",
+        "figures",
+        "analyze",
+        "fit",
+        "rank",
+        "lineup",
+        "design",
+        "demo",
+    }
+    studies = [f"design {s}" for s in ("identifiability", "sbc", "protocol")]
+    for cmd in [*sub.choices, *studies]:
         with pytest.raises(SystemExit) as exc:
-            main([cmd, "--help"])
+            main([*cmd.split(), "--help"])
         assert exc.value.code == 0
         assert f"usage: rowbayes {cmd}" in capsys.readouterr().out
 
