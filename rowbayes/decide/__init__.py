@@ -19,3 +19,4 @@ from ._rank import UNSURE as UNSURE
 from ._rank import RankResult as RankResult
 from ._rank import format_ranking as format_ranking
 from ._rank import rank_table as rank_table
+from ._rank import rankability_reading as rankability_reading

@@ -123,6 +123,8 @@ class Ranking:
 
     def p_top(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """P(i in the top k) [athlete] and its MCSE (computed on demand: an ESS per athlete)."""
+        if self.ranks.size == 0:
+            raise ValueError("this Ranking was read from its tables and has no rank draws")
         k = min(max(int(k), 1), self.n)
         return mean_mcse(self.ranks <= k)
 
@@ -162,6 +164,104 @@ class Ranking:
         df = pd.DataFrame(cols)
         order = np.lexsort((np.arange(self.n), self.expected_rank))
         return df.iloc[order].reset_index(drop=True)
+
+    @classmethod
+    def from_tables(
+        cls,
+        table: pd.DataFrame,
+        pairwise: pd.DataFrame,
+        lower_is_better: bool,
+        *,
+        source: str | None = None,
+        pairwise_source: str | None = None,
+    ) -> Ranking:
+        """The Ranking that :meth:`table` and :meth:`pairwise_table` wrote (``rowbayes rank``'s
+        two files, in any row order), for figures and reports. The draws are not in the
+        tables: ``ranks`` is empty [0, 0, N] (so :meth:`p_top` is unavailable), ``rankability``
+        is NaN and an MCSE column that is absent reads as NaN. Raises
+        :class:`~rowbayes._errors.InputError` naming ``source`` / ``pairwise_source`` and the
+        column for a table that is not one of these."""
+        from .._errors import InputError
+
+        need = ["athlete_id", "metric_mean", "metric_lo90", "metric_hi90", "expected_rank"]
+        need += ["rank_lo90", "rank_hi90", "sucra"]
+        n = len(table)
+        need += [f"p_rank_{k + 1}" for k in range(n)]
+        fix = "give the files `rowbayes rank` wrote"
+        for name, frame, cols in (
+            (source, table, need),
+            (pairwise_source, pairwise, ["athlete_id", "other_id", "p_better"]),
+        ):
+            missing = [c for c in cols if c not in frame.columns]
+            if missing:
+                raise InputError(f"not a ranks table: no column {missing[0]}", path=name, fix=fix)
+        if n == 0:
+            raise InputError("the ranks table has no athletes", path=source, fix=fix)
+        athletes = tuple(str(a) for a in table["athlete_id"])
+        if len(set(athletes)) != n:
+            raise InputError("an athlete is listed twice", path=source, column="athlete_id")
+
+        def numbers(frame, col, name):
+            x = pd.to_numeric(frame[col], errors="coerce").to_numpy(float)
+            if not np.isfinite(x).all():
+                row = int(np.argmax(~np.isfinite(x)))
+                raise InputError(f"data row {row + 1}: not a number", path=name, column=col)
+            return x
+
+        def optional(col):  # an MCSE: NaN where none was claimed
+            if col not in table.columns:
+                return np.full(n, np.nan)
+            return pd.to_numeric(table[col], errors="coerce").to_numpy(float)
+
+        rank_prob = np.stack([numbers(table, f"p_rank_{k + 1}", source) for k in range(n)], 1)
+        rank_mcse = np.stack([optional(f"p_rank_{k + 1}_mcse") for k in range(n)], 1)
+        index = {a: i for i, a in enumerate(athletes)}
+        better = np.full((n, n), np.nan)
+        better_mcse = np.full((n, n), np.nan)
+        p = numbers(pairwise, "p_better", pairwise_source)
+        p_mcse = (
+            pd.to_numeric(pairwise["p_better_mcse"], errors="coerce").to_numpy(float)
+            if "p_better_mcse" in pairwise.columns
+            else np.full(len(pairwise), np.nan)
+        )
+        for a, b, v, e in zip(
+            pairwise["athlete_id"].astype(str), pairwise["other_id"].astype(str), p, p_mcse
+        ):
+            if a not in index or b not in index:
+                raise InputError(
+                    f"pair {a}, {b}: an athlete the ranks table does not list",
+                    path=pairwise_source,
+                    fix="give the pairwise file written beside the ranks table",
+                )
+            better[index[a], index[b]], better_mcse[index[a], index[b]] = v, e
+        off = ~np.eye(n, dtype=bool)
+        if np.isnan(better[off]).any():
+            i, j = np.argwhere(np.isnan(better) & off)[0]
+            raise InputError(
+                f"no row for the pair {athletes[i]}, {athletes[j]}",
+                path=pairwise_source,
+                fix="give the pairwise file written beside the ranks table",
+            )
+        return cls(
+            athletes=athletes,
+            lower_is_better=bool(lower_is_better),
+            rank_prob=rank_prob,
+            rank_prob_mcse=rank_mcse,
+            expected_rank=numbers(table, "expected_rank", source),
+            expected_rank_mcse=optional("expected_rank_mcse"),
+            rank_lo90=numbers(table, "rank_lo90", source).astype(int),
+            rank_hi90=numbers(table, "rank_hi90", source).astype(int),
+            sucra=numbers(table, "sucra", source),
+            sucra_mcse=optional("sucra_mcse"),
+            better=better,
+            better_mcse=better_mcse,
+            metric_mean=numbers(table, "metric_mean", source),
+            metric_mean_mcse=optional("metric_mean_mcse"),
+            metric_lo90=numbers(table, "metric_lo90", source),
+            metric_hi90=numbers(table, "metric_hi90", source),
+            rankability=float("nan"),
+            ranks=np.zeros((0, 0, n), dtype=np.int32),
+        )
 
     def pairwise_table(self) -> pd.DataFrame:
         """One row per ordered pair (i, j), i ≠ j: ``athlete_id, other_id, p_better``

@@ -9,15 +9,14 @@ import numpy as np
 import pandas as pd
 
 from .._errors import InputError
-from ..infer import VERDICTS
+from ..infer import NOT_MEASURED, VERDICTS
 from ._metric import MetricDraws, athlete_dri, metric_draws
 from ._probabilities import Ranking, rank_probabilities
 
-__all__ = ["RankResult", "rank_table", "format_ranking", "UNSURE"]
+__all__ = ["RankResult", "rank_table", "format_ranking", "rankability_reading", "UNSURE"]
 
 #: P(i better than j) in this range: the posterior cannot order the pair.
 UNSURE = (0.2, 0.8)
-_NOT_MEASURED = ("prior", "fragile")
 
 
 @dataclass(frozen=True)
@@ -142,13 +141,13 @@ def _verdict_notes(tree, m: MetricDraws) -> list[str]:
             f"NOTE: the file holds no identifiability verdicts: whether the sensors measure "
             f"{', '.join(m.parameters)} is not known here"
         ]
-    bad = v[v.parameter.isin(m.parameters) & v.verdict.isin(_NOT_MEASURED)]
+    bad = v[v.parameter.isin(m.parameters) & v.verdict.isin(NOT_MEASURED)]
     if bad.empty:
         return []
     n = len(m.athletes)
     athletes = [a for a in m.athletes if a in set(bad.athlete.astype(str))]
     params = [p for p in m.parameters if p in set(bad.parameter)]
-    kinds = "/".join(k for k in _NOT_MEASURED if k in set(bad.verdict))
+    kinds = "/".join(k for k in NOT_MEASURED if k in set(bad.verdict))
     what = m.name.replace("_", " ")
     if 2 * len(athletes) >= n:
         return [
@@ -192,19 +191,8 @@ def format_ranking(result: RankResult, rows: int = 10) -> str:
     lines.append(shown.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     if len(t) > rows:
         lines.append(f"... {len(t) - rows} more athletes in the output file")
-    share = r.rankability
-    if np.isfinite(share):
-        reading = (
-            "the posterior cannot tell these athletes apart"
-            if share < 0.2
-            else "the athletes differ, but many ranks are uncertain"
-            if share < 0.8
-            else "most ranks are clear"
-        )
-        lines.append(
-            f"rankability {share:.2f}: {100 * share:.0f} % of the metric's variance is between "
-            f"athletes, {100 * (1 - share):.0f} % is posterior uncertainty ({reading})"
-        )
+    if np.isfinite(r.rankability):
+        lines.append(rankability_reading(r.rankability))
     best = r.best_set
     lines.append(
         f"90 % set for rank 1: {len(best)} of {r.n} athletes ({', '.join(best[:8])}"
@@ -225,3 +213,19 @@ def format_ranking(result: RankResult, rows: int = 10) -> str:
             f"cannot (P(better) within {UNSURE[0]}-{UNSURE[1]})" + (f", e.g. {ex}" if ex else "")
         )
     return "\n".join(lines)
+
+
+def rankability_reading(share: float) -> str:
+    """:func:`~rowbayes.decide.rankability` in words (< 0.2: the athletes cannot be told
+    apart; 0.2–0.8: uncertain; > 0.8: clear)."""
+    reading = (
+        "the posterior cannot tell these athletes apart"
+        if share < 0.2
+        else "the athletes differ, but many ranks are uncertain"
+        if share < 0.8
+        else "most ranks are clear"
+    )
+    return (
+        f"rankability {share:.2f}: {100 * share:.0f} % of the metric's variance is between "
+        f"athletes, {100 * (1 - share):.0f} % is posterior uncertainty ({reading})"
+    )

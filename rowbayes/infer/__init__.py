@@ -37,5 +37,7 @@ from ._run import parameter_names as parameter_names
 from ._sysid import SysIdEstimate as SysIdEstimate
 from ._sysid import fit_sysid as fit_sysid
 from ._verdict import ERROR_BUDGET as ERROR_BUDGET
+from ._verdict import NOT_MEASURED as NOT_MEASURED
 from ._verdict import VERDICTS as VERDICTS
 from ._verdict import identifiability as identifiability
+from ._verdict import not_measured as not_measured

@@ -31,9 +31,11 @@ import pandas as pd
 from ._config import ModelSpec
 from ._model import CohortData, _basis_for, _forward, _inverse, predict_features
 
-__all__ = ["VERDICTS", "ERROR_BUDGET", "identifiability"]
+__all__ = ["VERDICTS", "ERROR_BUDGET", "NOT_MEASURED", "identifiability", "not_measured"]
 
 VERDICTS = ("identified", "weak", "prior", "fragile")
+#: The verdicts under which a posterior value is not a measurement.
+NOT_MEASURED = ("prior", "fragile")
 
 #: Measured error budget (docs/error_budget.md): per feature, the sd of what real sessions move
 #: it by and the simulator does not know, as a fraction of its typical value, per athlete
@@ -211,3 +213,24 @@ def _pair_jacobians(u_pair, rates, basis, spec, athlete, fixed):
     if basis is None:
         return jax.vmap(lambda u, r: jac(u, r, None))(u_pair, rates)
     return jax.vmap(jac)(u_pair, rates, basis)
+
+
+def not_measured(tree) -> list[str]:
+    """One ``NOT MEASURED`` line per parameter that some athletes' verdicts flag (``prior``,
+    ``fragile``) in a posterior file's ``identifiability`` group: how many athletes, and the
+    reason of the athlete whose reason is most typical (the median signal). Empty when the
+    file has no verdicts."""
+    if "identifiability" not in tree.children:
+        return []
+    v = tree["identifiability"].to_dataset().to_dataframe().reset_index()
+    lines = []
+    for name, g in v.groupby("parameter", sort=False):
+        flagged = g[g["verdict"].isin(NOT_MEASURED)]
+        if flagged.empty:
+            continue
+        typical = flagged.sort_values("signal").iloc[len(flagged) // 2]
+        lines.append(
+            f"NOT MEASURED {name}: {'/'.join(sorted(set(flagged['verdict'])))} for "
+            f"{len(flagged)}/{len(g)} athletes, e.g. {typical['athlete']}: {typical['reason']}"
+        )
+    return lines

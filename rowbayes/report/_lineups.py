@@ -15,11 +15,12 @@ __all__ = ["LINEUP_FIGURE", "lineup_bars", "lineup_figure"]
 LINEUP_FIGURE = ".p_best.png"
 
 
-def lineup_bars(result):
-    """Horizontal bars of P(best) ± 2 MCSE for the table's lineups (least expected time at
-    the top), each labelled with its seats (bow first) and expected 2000 m time."""
+def lineup_bars(table, boat: str | None = None):
+    """Horizontal bars of P(best) ± 2 MCSE for the lineups of ``table`` (``rowbayes lineup``'s:
+    ``LineupResult.table`` or its file; least expected time at the top), each labelled with
+    its seats (bow first) and expected 2000 m time; ``boat`` names the class in the title."""
     plt = _pyplot()
-    t = result.table
+    t = table
     seats = [c for c in t.columns if c.startswith("seat_")]
     labels = [
         f"{'-'.join(str(a) for a in row[seats])}  {row.expected_time_s:.1f} s"
@@ -34,7 +35,8 @@ def lineup_bars(result):
     ax.invert_yaxis()
     ax.set_xlim(0.0, min(1.0, float((t.p_best + err).max()) * 1.15 + 0.02))
     ax.set_xlabel("P(lineup is the best) ± 2 MCSE")
-    ax.set_title(f"{result.boat} lineups (seats bow to stroke; expected time)", fontsize=9)
+    what = f"{boat} lineups" if boat else "lineups"
+    ax.set_title(f"{what} (seats bow to stroke; expected time)", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -43,5 +45,5 @@ def lineup_figure(result, stem: str | Path) -> Path:
     """Write :func:`lineup_bars` as ``stem`` + :data:`LINEUP_FIGURE` (atomically)."""
     stem = Path(stem)
     path = stem.with_name(stem.name + LINEUP_FIGURE)
-    _save(lineup_bars(result), path)
+    _save(lineup_bars(result.table, result.boat), path)
     return path
