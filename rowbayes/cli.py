@@ -559,7 +559,7 @@ def _fit_inputs(paths: list[str], out: Path, columns):
 
 def _print_fit(fit, truth=None) -> None:
     """The summary table on stdout (with a ``truth`` column when known), the gate on stderr."""
-    from .infer import format_gate
+    from .infer import format_gate, not_measured
 
     cols = ["parameter", "athlete", "element", "mean", "q05", "q95", "rhat", "ess_bulk"]
     if not fit.summary["element"].astype(bool).any():  # e.g. a feature, for the discrepancy
@@ -574,7 +574,7 @@ def _print_fit(fit, truth=None) -> None:
             5, "truth", [truth.get((p, a)) for p, a in zip(summary.parameter, summary.athlete)]
         )
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    for line in _unmeasured(fit):
+    for line in not_measured(fit.tree):
         print(line)
     if fit.tree.attrs.get("holdout_strokes", 0) and "posterior_predictive" in fit.tree.children:
         from .infer import predictive_checks
@@ -583,25 +583,6 @@ def _print_fit(fit, truth=None) -> None:
         print("\nposterior predictive checks on held-out strokes (90 % intervals):")
         print(checks.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     print(format_gate(fit.gate), file=sys.stderr)
-
-
-def _unmeasured(fit) -> list[str]:
-    """One line per parameter that some athletes' verdicts flag (``prior``, ``fragile``): how
-    many, and the reason of the athlete whose reason is most typical (the median signal)."""
-    if "identifiability" not in fit.tree.children:
-        return []
-    v = fit.tree["identifiability"].to_dataset().to_dataframe().reset_index()
-    lines = []
-    for name, g in v.groupby("parameter", sort=False):
-        flagged = g[g["verdict"].isin(["prior", "fragile"])]
-        if flagged.empty:
-            continue
-        typical = flagged.sort_values("signal").iloc[len(flagged) // 2]
-        lines.append(
-            f"NOT MEASURED {name}: {'/'.join(sorted(set(flagged['verdict'])))} for "
-            f"{len(flagged)}/{len(g)} athletes, e.g. {typical['athlete']}: {typical['reason']}"
-        )
-    return lines
 
 
 def _cmd_fit(args) -> int:
@@ -796,6 +777,80 @@ def _cmd_lineup(args) -> int:
     return 0
 
 
+def _read_result_table(path: str, what: str):
+    """A table another command wrote (CSV or Parquet), ids kept as text exactly as written,
+    or an InputError naming the file."""
+    import pandas as pd
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what} not found", path=p, fix=f"give the {what} file")
+    try:
+        if p.suffix.lower() in (".parquet", ".pq"):
+            return pd.read_parquet(p)
+        head = pd.read_csv(p, nrows=0)
+        ids = [
+            c
+            for c in head.columns
+            if c in ("athlete_id", "other_id", "session_id") or c.startswith("seat_")
+        ]
+        table = pd.read_csv(p, dtype=dict.fromkeys(ids, str))
+        if ids:  # an athlete "NA" or "null" is an athlete, not a missing value
+            table[ids] = pd.read_csv(p, usecols=ids, dtype=str, keep_default_na=False)[ids]
+        return table
+    except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise InputError(
+            f"not a readable {what} ({type(exc).__name__})",
+            path=p,
+            fix=f"give the {what} as the rowbayes command wrote it",
+        ) from None
+
+
+def _cmd_report(args) -> int:
+    from ._atomic import atomic_write, check_writable
+    from .report import report_html
+
+    out = check_writable(args.out, args.force, (".html", ".htm"))
+    pairwise = None
+    if args.ranks:
+        r = Path(args.ranks)
+        pairwise = str(r.with_name(f"{r.stem}.pairwise{r.suffix}"))
+    inputs = [args.posterior, args.ranks, pairwise, args.lineups, args.features]
+    for given in inputs:
+        if given:
+            _distinct_inputs([given], out)
+    tree = _load_posterior(args.posterior)
+    sources = {"posterior": args.posterior}
+    ranks = None
+    if args.ranks:
+        if not Path(pairwise).is_file():
+            raise InputError(
+                "the pairwise table rowbayes rank writes beside the ranks table is missing",
+                path=pairwise,
+                fix="keep the two files together, or leave --ranks out to rank here",
+            )
+        ranks = (
+            _read_result_table(args.ranks, "ranks table"),
+            _read_result_table(pairwise, "pairwise table"),
+        )
+        sources |= {"ranks": args.ranks, "pairwise": pairwise}
+    lineups = None
+    if args.lineups:
+        lineups = _read_result_table(args.lineups, "lineups table")
+        sources["lineups"] = args.lineups
+    features = None
+    if args.features:
+        features, _ = _fit_inputs([args.features], out, ["quality", "stroke_rate_spm"])
+        sources["features"] = args.features
+    html = report_html(tree, ranks=ranks, lineups=lineups, features=features, sources=sources)
+    atomic_write(out, lambda tmp: tmp.write_text(html, encoding="utf-8"), force=args.force)
+    print(
+        f"wrote {out} ({len(html) / 1e6:.1f} MB, self-contained: open it in a browser)",
+        file=sys.stderr,
+    )
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------
 def _int_at_least(low: int, high: int | None = None):
     def parse(text: str) -> int:
@@ -874,6 +929,7 @@ def _parser() -> argparse.ArgumentParser:
         _add_fit,
         _add_rank,
         _add_lineup,
+        _add_report,
         _add_demo,
     ):
         add(sub)
@@ -1230,6 +1286,36 @@ def _add_lineup(sub) -> None:
     )
     _add_output(r, "existing outputs")
     r.set_defaults(func=_cmd_lineup)
+
+
+def _add_report(sub) -> None:
+    r = sub.add_parser(
+        "report",
+        help="one self-contained HTML report of a posterior for a coach",
+        description="Write one HTML file (figures embedded, nothing loaded from the network) "
+        "that reads a posterior file from `rowbayes fit`: the diagnostics gate in words, each "
+        "athlete's estimates with 90 %% intervals and identifiability verdicts, rank "
+        "probabilities (from --ranks, else ranked here on seconds lost), lineups (from "
+        "--lineups), posterior predictive checks against the measured strokes and the data "
+        "cleaning per file (from --features).",
+    )
+    r.add_argument("posterior", metavar="POSTERIOR", help="posterior file (.nc)")
+    r.add_argument(
+        "--ranks",
+        metavar="FILE",
+        help="ranks table from `rowbayes rank` (its STEM.pairwise file must sit beside it); "
+        "default: rank here on the default metric",
+    )
+    r.add_argument("--lineups", metavar="FILE", help="lineups table from `rowbayes lineup`")
+    r.add_argument(
+        "--features",
+        metavar="FILE",
+        help="the features table from `rowbayes analyze` the posterior was fitted to, for the "
+        "data-cleaning summary per file",
+    )
+    r.add_argument("--out", required=True, help="output .html")
+    r.add_argument("--force", action="store_true", help="overwrite an existing output")
+    r.set_defaults(func=_cmd_report)
 
 
 def _add_demo(sub) -> None:

@@ -136,7 +136,9 @@ def test_help_for_every_subcommand(capsys):
     from rowbayes.cli import _parser
 
     (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
-    assert set(sub.choices) == {"simulate", "figures", "analyze", "fit", "rank", "lineup", "demo"}
+    assert set(sub.choices) == {
+        *("simulate", "figures", "analyze", "fit", "rank", "lineup", "report", "demo")
+    }
     for cmd in sub.choices:
         with pytest.raises(SystemExit) as exc:
             main([cmd, "--help"])

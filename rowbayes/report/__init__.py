@@ -4,6 +4,9 @@ from ._figures import FIGURES as FIGURES
 from ._figures import figure_params as figure_params
 from ._figures import make_figures as make_figures
 from ._figures import smoothness_sweep as smoothness_sweep
+from ._html import REPORT_SECTIONS as REPORT_SECTIONS
+from ._html import VERDICT_WORDS as VERDICT_WORDS
+from ._html import report_html as report_html
 from ._lineups import LINEUP_FIGURE as LINEUP_FIGURE
 from ._lineups import lineup_bars as lineup_bars
 from ._lineups import lineup_figure as lineup_figure
