@@ -469,20 +469,28 @@ def _cohort_section(tree, summary, verdicts, per_athlete, athletes) -> str:
         )
     pop = summary[summary.athlete.astype(str) == ""]
     if not pop.empty:
+        rows = []
+        for r in pop.itertuples():
+            # a population location or scale of a parameter the athletes' strokes do not
+            # measure is the prior's too
+            base = r.parameter.removesuffix("_loc").removesuffix("_scale")
+            bad = verdicts[(verdicts.parameter == base) & verdicts.verdict.isin(_FLAGGED)]
+            cell = escape(r.parameter + (f"[{r.element}]" if r.element else ""))
+            if not bad.empty:
+                n = len(verdicts[verdicts.parameter == base])
+                label = f"{base}: not measured for {bad.athlete.nunique()}/{n} athletes"
+                cell = (f'{cell} <span class="badge">{escape(label)}</span>', "flag")
+            rows.append(
+                [
+                    cell,
+                    (escape(_fmt(r.mean)), "num"),
+                    escape(f"[{_fmt(r.q05)}, {_fmt(r.q95)}]"),
+                ]
+            )
         parts.append(
             "<details><summary>population level: the cohort the athletes are drawn from (on "
             "each parameter's sampling scale: log, logit or linear)</summary>"
-            + _table(
-                ["parameter", "mean", "90 % interval"],
-                [
-                    [
-                        escape(r.parameter + (f"[{r.element}]" if r.element else "")),
-                        (escape(_fmt(r.mean)), "num"),
-                        escape(f"[{_fmt(r.q05)}, {_fmt(r.q95)}]"),
-                    ]
-                    for r in pop.itertuples()
-                ],
-            )
+            + _table(["parameter", "mean", "90 % interval"], rows)
             + "</details>"
         )
     parts.append("<h3>Forest plot of the per-athlete parameters</h3>")
