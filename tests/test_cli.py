@@ -144,6 +144,7 @@ def test_help_for_every_subcommand(capsys):
         "rank",
         "lineup",
         "design",
+        "report",
         "demo",
     }
     studies = [f"design {s}" for s in ("identifiability", "sbc", "protocol")]

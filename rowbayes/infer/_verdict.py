@@ -40,9 +40,13 @@ __all__ = [
     "feature_jacobians",
     "verdict",
     "population_spread",
+    "NOT_MEASURED",
+    "not_measured",
 ]
 
 VERDICTS = ("identified", "weak", "prior", "fragile")
+#: The verdicts under which a posterior value is not a measurement.
+NOT_MEASURED = ("prior", "fragile")
 
 #: Measured error budget (docs/error_budget.md): per feature, the sd of what real sessions move
 #: it by and the simulator does not know, as a fraction of its typical value, per athlete
@@ -254,3 +258,24 @@ def feature_jacobians(u, rates, basis, spec: ModelSpec, athlete: tuple, fixed: d
     else:
         J, mu = jax.vmap(jac)(u, rates, basis)
     return mu, J
+
+
+def not_measured(tree) -> list[str]:
+    """One ``NOT MEASURED`` line per parameter that some athletes' verdicts flag (``prior``,
+    ``fragile``) in a posterior file's ``identifiability`` group: how many athletes, and the
+    reason of the athlete whose reason is most typical (the median signal). Empty when the
+    file has no verdicts."""
+    if "identifiability" not in tree.children:
+        return []
+    v = tree["identifiability"].to_dataset().to_dataframe().reset_index()
+    lines = []
+    for name, g in v.groupby("parameter", sort=False):
+        flagged = g[g["verdict"].isin(NOT_MEASURED)]
+        if flagged.empty:
+            continue
+        typical = flagged.sort_values("signal").iloc[len(flagged) // 2]
+        lines.append(
+            f"NOT MEASURED {name}: {'/'.join(sorted(set(flagged['verdict'])))} for "
+            f"{len(flagged)}/{len(g)} athletes, e.g. {typical['athlete']}: {typical['reason']}"
+        )
+    return lines
