@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..infer import NOT_MEASURED
 from ._sbc import binomial_range
 
 __all__ = ["truth_coverage", "FLAGGED"]
 
 #: Verdicts under which a value is not reported as measured: their intervals only have to
 #: cover at least at the nominal rate (wide and honest), not inside the binomial range.
-FLAGGED = ("prior", "fragile")
+FLAGGED = NOT_MEASURED
 
 
 def truth_coverage(
