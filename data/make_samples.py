@@ -1,6 +1,6 @@
 """Regenerate the synthetic sample data in data/ (deterministic; run from the repository root).
 
-    python data/make_samples.py [--force]
+    python data/make_samples.py [--force] [--only seatrace]
 
 - ``synthetic_session_A01.csv``: two minutes of hull IMU at 100 Hz (seed CSV schema: t [s],
   ax, ay, az [m/s²], gx, gy, gz [rad/s]; FLU sensor frame, az ≈ +9.81 at rest) from the
@@ -16,6 +16,16 @@
   float32 channels), one file per athlete (``A01.parquet`` ...), with their truth in
   ``demo_cohort_truth.csv``:
   what ``rowbayes demo`` analyses, fits and summarises.
+- ``seatrace_example.csv`` (with ``seatrace_example_sides.csv`` and
+  ``seatrace_example_truth.csv``): a seat-racing matrix for ``rowbayes seatrace`` — 16 athletes
+  (8 port, 8 starboard; standard rig, even seats port), 4 coxed fours (shells S1–S4 in lanes
+  1–4, rotating) and 12 pieces of 1500 m in pairs: a piece with freshly drawn crews, then the
+  same crews with one port athlete swapped between S1 and S2 and one starboard athlete between
+  S3 and S4. Boat speed = 5.0 m/s × exp(condition + shell + lane + mean of the crew's athlete
+  effects + noise): athlete effects N(0, 0.03), piece conditions N(0, 0.02) (wind, current,
+  fatigue), shells N(0, 0.005), lanes N(0, 0.003), noise N(0, 0.003), all on log-speed (numpy
+  seed 20). The truth table holds each athlete's effect a (centred) and its seconds per 2000 m
+  for a four at the matrix's mean speed, T (exp(−a/4) − 1).
 - ``rowingdata/``: a real Quiske export copied from rowingdata (MIT, with its LICENSE).
 """
 
@@ -141,14 +151,88 @@ def demo_cohort(seconds: float = 40.0):
     return files, pd.DataFrame(rows)
 
 
+SEATRACE = HERE / "seatrace_example.csv"
+SEATRACE_SIDES = HERE / "seatrace_example_sides.csv"
+SEATRACE_TRUTH = HERE / "seatrace_example_truth.csv"
+
+
+def seatrace_example(seed: int = 20):
+    """The seat-racing matrix, its sides and its truth (see the module docstring); numpy only,
+    independent of rowbayes' model code."""
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    port = [f"P{i:02d}" for i in range(1, 9)]
+    starboard = [f"S{i:02d}" for i in range(1, 9)]
+    athletes = port + starboard
+    a = rng.normal(0.0, 0.03, len(athletes))
+    a -= a.mean()
+    effect = dict(zip(athletes, a, strict=True))
+    shells = ["S1", "S2", "S3", "S4"]
+    shell = dict(zip(shells, rng.normal(0.0, 0.005, 4), strict=True))
+    lane = rng.normal(0.0, 0.003, 4)
+    distance, v0 = 1500.0, 5.0
+    rows = []
+    for pair in range(6):
+        p_perm, s_perm = rng.permutation(port), rng.permutation(starboard)
+        # crews[b] = [seat_1 (bow, starboard), seat_2 (port), seat_3 (starboard), seat_4 (port)]
+        crews = [
+            [s_perm[2 * b], p_perm[2 * b], s_perm[2 * b + 1], p_perm[2 * b + 1]] for b in range(4)
+        ]
+        for half in range(2):
+            if half == 1:  # one port swap between S1 and S2, one starboard between S3 and S4
+                i, j = rng.integers(0, 2, 2)
+                crews[0][1 + 2 * i], crews[1][1 + 2 * j] = crews[1][1 + 2 * j], crews[0][1 + 2 * i]
+                i, j = rng.integers(0, 2, 2)
+                crews[2][2 * i], crews[3][2 * j] = crews[3][2 * j], crews[2][2 * i]
+            piece = 2 * pair + half + 1
+            condition = rng.normal(0.0, 0.02)
+            for b, name in enumerate(shells):
+                lane_no = (b + piece) % 4  # lanes rotate, so a shell is not a lane
+                log_v = np.log(v0) + condition + shell[name] + lane[lane_no]
+                log_v += np.mean([effect[x] for x in crews[b]]) + rng.normal(0.0, 0.003)
+                rows.append(
+                    {
+                        "piece": piece,
+                        "boat": name,
+                        "time_s": round(distance / np.exp(log_v), 2),
+                        "distance_m": distance,
+                        **{f"seat_{k + 1}": x for k, x in enumerate(crews[b])},
+                        "lane": lane_no + 1,
+                        "start": "rolling",
+                    }
+                )
+    table = pd.DataFrame(rows)
+    mean_speed = (table.distance_m / table.time_s).mean()
+    sides = pd.DataFrame({"athlete_id": athletes, "side": ["port"] * 8 + ["starboard"] * 8})
+    truth = pd.DataFrame(
+        {
+            "athlete_id": athletes,
+            "a": a,
+            "effect_s": (2000.0 / mean_speed) * np.expm1(-a / 4),
+        }
+    )
+    return table, sides, truth
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--force", action="store_true", help="overwrite existing files")
+    ap.add_argument("--only", choices=("seatrace",), help="regenerate only these files")
     args = ap.parse_args(argv)
+    from rowbayes._atomic import write_table
+
+    table, sides, truth = seatrace_example()
+    write_table(table, SEATRACE, force=args.force)
+    write_table(sides, SEATRACE_SIDES, force=args.force)
+    write_table(truth.round(8), SEATRACE_TRUTH, force=args.force)
+    print(f"wrote {SEATRACE} ({len(table)} rows), {SEATRACE_SIDES} and {SEATRACE_TRUTH}")
+    if args.only == "seatrace":
+        return 0
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from rowbayes._atomic import write_table
 
     write_table(synthetic_session(), SESSION, force=args.force)
     print(f"wrote {SESSION}")

@@ -719,6 +719,56 @@ def _cmd_lineup(args) -> int:
     return 0
 
 
+#: What `seatrace` writes in its --out folder (the figures besides, per ranked group).
+_SEATRACE_FILES = ("ranks.csv", "effects.csv", "pairwise.csv", "classic.csv", "oneswap.csv")
+_SEATRACE_GROUPS = {"all": "ranks", "port": "ranks_port", "starboard": "ranks_starboard"}
+
+
+def _cmd_seatrace(args) -> int:
+    from ._atomic import write_table
+    from .decide import format_seatrace, seatrace_table
+    from .io import read_pieces
+    from .report import RANK_FIGURES
+
+    out = _output_folder(args.out)
+    groups = ("port", "starboard") if args.sides else ("all",)
+    figures = [_SEATRACE_GROUPS[g] + suffix for g in groups for suffix, _ in RANK_FIGURES.values()]
+    _check_outputs_in(out, [*_SEATRACE_FILES, *figures], args.force)
+    inputs = [args.pieces, *([args.sides] if args.sides else [])]
+    for name in (*_SEATRACE_FILES, *figures):
+        _distinct_inputs(inputs, out / name)
+    sides = _read_sides(args.sides) if args.sides else None
+    pieces = read_pieces(args.pieces, squad=sides, squad_source=args.sides)
+    result = seatrace_table(
+        pieces,
+        sides,
+        top_k=args.top,
+        seed=args.seed,
+        chains=args.chains,
+        draws=args.draws,
+        warmup=args.warmup,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    tables = {
+        "ranks.csv": result.ranks,
+        "effects.csv": result.effects,
+        "pairwise.csv": result.pairwise,
+        "classic.csv": result.classic,
+        "oneswap.csv": result.swaps,
+    }
+    for name, table in tables.items():
+        write_table(table, out / name, force=args.force)
+    from .report import rank_figures
+
+    written = [out / name for name in tables]
+    for group, ranking in result.rankings.items():
+        label = "effect [s per 2000 m; negative = faster]"
+        written += rank_figures(ranking, out / _SEATRACE_GROUPS[group], label)
+    print(format_seatrace(result))
+    print(f"wrote {len(written)} files to {out}/ ({pieces.rows} boat-pieces)", file=sys.stderr)
+    return 0
+
+
 def _read_result_table(path: str, what: str):
     """A table another command wrote (CSV or Parquet), ids kept as text exactly as written,
     or an InputError naming the file."""
@@ -871,6 +921,7 @@ def _parser() -> argparse.ArgumentParser:
         _add_fit,
         _add_rank,
         _add_lineup,
+        _add_seatrace,
         _add_design,
         _add_report,
         _add_demo,
@@ -1229,6 +1280,40 @@ def _add_lineup(sub) -> None:
     )
     _add_output(r, "existing outputs")
     r.set_defaults(func=_cmd_lineup)
+
+
+def _add_seatrace(sub) -> None:
+    r = sub.add_parser(
+        "seatrace",
+        help="athlete effects and rank probabilities from seat-racing piece times",
+        description="Fit the additive-speed model to a seat-racing matrix (one row per boat per "
+        "piece: piece, boat, time_s, distance_m, seat_1 (bow) ... seat_N, optional lane and "
+        "start): log-speed = piece condition + shell + lane + the mean of the crew's athlete "
+        "effects + noise, by NUTS. Writes to --out: ranks.csv (rank probabilities of each "
+        "athlete's effect in seconds per 2000 m, 1 = fastest; per side with --sides), "
+        "effects.csv, pairwise.csv (P(athlete faster than other)), classic.csv (the two-swaps "
+        "matrix method beside the posterior), oneswap.csv (the one-swap margins) and the rank "
+        "figures. The joint model with an IMU posterior and the swap planner are not built.",
+    )
+    r.add_argument("pieces", metavar="PIECES", help="piece-times table (.csv or .parquet)")
+    r.add_argument(
+        "--sides",
+        metavar="FILE",
+        help="athlete_id, side (port, starboard or both): rank within each side; every "
+        "athlete of the pieces must be listed",
+    )
+    r.add_argument(
+        "--top", type=_int_at_least(1), default=3, metavar="K", help="the k of P(top k) (3)"
+    )
+    r.add_argument("--chains", type=_int_at_least(1), default=4)
+    r.add_argument("--draws", type=_int_at_least(4), default=1000)
+    r.add_argument("--warmup", type=_int_at_least(0), default=1000)
+    r.add_argument(
+        "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
+    )
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    r.add_argument("--force", action="store_true", help="replace the outputs of an earlier run")
+    r.set_defaults(func=_cmd_seatrace)
 
 
 def _int_list(low: int, high: int | None = None):

@@ -143,6 +143,7 @@ def test_help_for_every_subcommand(capsys):
         "fit",
         "rank",
         "lineup",
+        "seatrace",
         "design",
         "report",
         "demo",

@@ -1,4 +1,5 @@
-"""Decisions from a posterior: rank probabilities, pairwise probabilities, SUCRA, lineups."""
+"""Decisions from a posterior: rank probabilities, pairwise probabilities, SUCRA, lineups,
+seat racing."""
 
 from ._lineup import SIDES as SIDES
 from ._lineup import LineupResult as LineupResult
@@ -24,3 +25,13 @@ from ._rank import RankResult as RankResult
 from ._rank import format_ranking as format_ranking
 from ._rank import rank_table as rank_table
 from ._rank import rankability_reading as rankability_reading
+from ._seatrace import SEATRACE_PRIORS as SEATRACE_PRIORS
+from ._seatrace import SeatraceFit as SeatraceFit
+from ._seatrace import SeatraceResult as SeatraceResult
+from ._seatrace import fit_seatrace as fit_seatrace
+from ._seatrace import format_seatrace as format_seatrace
+from ._seatrace import matrix_method as matrix_method
+from ._seatrace import one_swap as one_swap
+from ._seatrace import seatrace_data as seatrace_data
+from ._seatrace import seatrace_model as seatrace_model
+from ._seatrace import seatrace_table as seatrace_table

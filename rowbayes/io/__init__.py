@@ -1,4 +1,5 @@
-"""File readers: raw IMU recordings, Quiske and NK SpeedCoach per-stroke exports, FIT files.
+"""File readers: raw IMU recordings, Quiske and NK SpeedCoach per-stroke exports, FIT files,
+seat-racing piece times.
 
 Every reader validates its input and raises :class:`rowbayes.InputError` (one line:
 file, row/column, problem, fix) for anything it cannot use; nothing wrong is returned silently,
@@ -21,6 +22,10 @@ from ._imu import CLEANING_KEYS as CLEANING_KEYS
 from ._imu import IMU_COLUMNS as IMU_COLUMNS
 from ._imu import Recording as Recording
 from ._imu import read_imu as read_imu
+from ._pieces import PIECE_COLUMNS as PIECE_COLUMNS
+from ._pieces import START_TYPES as START_TYPES
+from ._pieces import Pieces as Pieces
+from ._pieces import read_pieces as read_pieces
 from ._quiske import QuiskeStrokes as QuiskeStrokes
 from ._quiske import read_quiske as read_quiske
 from ._speedcoach import SPEEDCOACH_COLUMNS as SPEEDCOACH_COLUMNS
@@ -36,6 +41,10 @@ __all__ = [
     "CLEANING_KEYS",
     "IMU_COLUMNS",
     "SPEEDCOACH_COLUMNS",
+    "PIECE_COLUMNS",
+    "START_TYPES",
+    "Pieces",
+    "read_pieces",
     "QuiskeStrokes",
     "haversine",
     "Recording",
