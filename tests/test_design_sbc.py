@@ -4,7 +4,7 @@ One tiny design (2 athletes x 5 strokes of the shipped misspecified cohort, the 
 IMU config, 2 chains of 60 warmup + 50 draws, chunks of 4 replicates) so that every study
 here shares one compiled sampler: the correctly specified study, the mis-specified one (its
 data drawn from another prior, fitted with the shipped config), the resumed one and the
-command. The Dask worker compiles its own.
+command; the Dask cluster's worker is a thread of this process and shares it too.
 
 Statistical bounds: with 40 replicates x 2 athletes = 80 ranks per parameter, a calibrated
 fit's chi-square p-value is below 1e-3 with probability 1e-3 per quantity (7 quantities:
@@ -56,7 +56,7 @@ def _table():
 
 def _run(path, spec, fit_spec=None, **changes):
     options = {**OPTIONS, **changes}
-    settings = {k: v for k, v in options.items() if k not in ("backend", "workers")}
+    settings = {k: v for k, v in options.items() if k not in ("backend", "workers", "scheduler")}
     folder = StudyFolder(path, "sbc", settings | {"fit": fit_spec is not None})
     text = sbc_study(spec, _table(), folder, progress=False, fit_spec=fit_spec, **options)
     return folder, text
@@ -143,11 +143,23 @@ def test_resume_after_an_interrupt_gives_identical_results(calibrated, spec, tmp
     )
 
 
-def test_dask_local_cluster_gives_the_in_process_numbers(calibrated, spec, tmp_path):
-    """Eight replicates (two chunks) on a Dask LocalCluster of one worker process against the
-    same eight in this process: replicate i depends only on (seed, i) and the chunk size."""
-    pytest.importorskip("distributed")
-    dask, _ = _run(tmp_path / "dask", spec, replicates=8, backend="dask", workers=1)
+def test_dask_cluster_gives_the_in_process_numbers(calibrated, spec, tmp_path):
+    """Eight replicates (two chunks) on a Dask cluster, reached by its scheduler's address as
+    `--scheduler` does, against the same eight in this process: replicate i depends only on
+    (seed, i) and the chunk size. The cluster's worker is a thread of this process, so it
+    reuses the compiled sampler; a worker process compiles its own (≈ 70 s on a 2-core CI
+    machine) through the same submission, plugin and result path."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        dask, _ = _run(
+            tmp_path / "dask",
+            spec,
+            replicates=8,
+            backend="dask",
+            scheduler=cluster.scheduler_address,
+        )
     local, _ = _run(tmp_path / "local", spec, replicates=8)
     assert (dask.path / "summary.json").read_text() == (local.path / "summary.json").read_text()
     a, b, full = _ranks(dask), _ranks(local), _ranks(calibrated[0])
