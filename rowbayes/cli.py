@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.metadata
+import math
 import os
 import signal
 import sys
@@ -658,9 +660,11 @@ def _read_sides(path: str) -> dict[str, str]:
         if p.suffix.lower() in (".parquet", ".pq"):
             table = pd.read_parquet(p)
         else:
-            table = pd.read_csv(p, dtype=str)
+            table = pd.read_csv(p, dtype=str, keep_default_na=False)  # "NA" is an id
     except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
         raise InputError(f"not a readable table ({type(exc).__name__})", path=p) from None
+    table.columns = [str(c).strip() for c in table.columns]
+    table = table.astype(str).map(str.strip)  # ids as the piece-times reader reads them
     missing = [c for c in ("athlete_id", "side") if c not in table.columns]
     if missing:
         raise InputError(
@@ -1326,8 +1330,8 @@ def _float_list(text: str) -> list[float]:
         values = [float(t) for t in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
-    if not all(v > 0 for v in values):
-        raise argparse.ArgumentTypeError(f"{text!r}: every value must be positive")
+    if not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be positive and finite")
     return values
 
 
@@ -1367,7 +1371,8 @@ def _cmd_design(args) -> int:
     # where the work runs does not change its results: a study resumes on any backend
     settings = {
         "model": spec.as_dict(),
-        "table": str(args.table),
+        "table": _digest(args.table),
+        "rowbayes": importlib.metadata.version("rowbayes"),
         **{k: v for k, v in options.items() if k not in _DESIGN_EXECUTION},
     }
     if tree is not None:
@@ -1378,6 +1383,13 @@ def _cmd_design(args) -> int:
     print(summary)
     print(f"wrote {folder.path}/ (summary.md, summary.json and tables)", file=sys.stderr)
     return 0
+
+
+def _digest(path) -> str:
+    """sha256 of a file's bytes: a study's manifest names its table by content, not path."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 #: Arguments of every `rowbayes design` study that are not the study's own options.
@@ -1521,7 +1533,8 @@ def _add_design(sub) -> None:
         type=_int_list(1, 100),
         default=[1],
         metavar="N,...",
-        help="sessions per athlete, each with its own offsets (1)",
+        help="sessions per athlete (1); the fit gives an athlete one offset for all their "
+        "strokes, so a session adds strokes, not fresh offsets",
     )
     p.add_argument(
         "--top", type=_int_at_least(1), default=3, metavar="K", help="the k of P(correct top k) (3)"

@@ -96,13 +96,13 @@ def test_fisher_predicted_sds_agree_with_the_fit(fits):
     """`rowbayes design`'s linearised model, given what the fit learned (noise, offset scales,
     population), predicts each athlete's posterior sd from their own strokes. It leaves out
     the hyperparameters' and the cohort offsets' uncertainty, so it may predict narrower but
-    not much wider: median predicted / actual in [0.5, 1.25] for every parameter (measured
-    on a 4 x 1000-draw fit: α 1.00, β 1.01, blend 0.63, thrust 0.89, drive fraction 0.66).
-    Where the prior dominates (α, β) both are the population's spread: the ratio is 1."""
+    not much wider: median predicted / actual in [0.5, 1.25] for the parameters the strokes
+    inform (measured on a 4 x 1000-draw fit: blend 0.63, thrust 0.89, drive fraction 0.66).
+    α and β are left out: there both sides are the population's spread whatever the data."""
     import numpy as np
 
     from rowbayes.infer import to_sampling
-    from rowbayes.study._local import design_information, local_model, posterior_cov
+    from rowbayes.study import design_information, local_model, posterior_cov
 
     fit, _ = fits("seed_hull_imu")
     spec = load_model_spec(ROOT / "models" / "seed_hull_imu.toml")
@@ -117,15 +117,16 @@ def test_fisher_predicted_sds_agree_with_the_fit(fits):
         ],
         axis=-1,
     ).reshape(-1, len(ids), len(model.athlete))
-    rates, counts = [], []
+    per = []
     for aid in ids:
         g = table[table["athlete_id"] == aid]
-        per = g.groupby(np.round(g["stroke_rate_spm"] / spec.rate_bin_spm))
-        stats = per["stroke_rate_spm"].agg(["mean", "size"]).to_numpy()
-        rates.append(np.pad(stats[:, 0], (0, 3 - len(stats)), mode="edge"))
-        counts.append(np.pad(stats[:, 1], (0, 3 - len(stats))))
-    info = design_information(model, u.mean(0), np.array(rates), np.array(counts))
+        bins = g.groupby(np.round(g["stroke_rate_spm"] / spec.rate_bin_spm))
+        per.append(bins["stroke_rate_spm"].agg(["mean", "size"]).to_numpy())
+    width = max(len(x) for x in per)
+    rates = np.array([np.pad(x[:, 0], (0, width - len(x)), mode="edge") for x in per])
+    counts = np.array([np.pad(x[:, 1], (0, width - len(x))) for x in per])
+    info = design_information(model, u.mean(0), rates, counts)
     predicted = np.sqrt(np.diagonal(posterior_cov(info, model.prior_sd), 0, -2, -1))
-    ratio = np.median(predicted / u.std(0), axis=0)
-    for name, r in zip(model.names, ratio, strict=True):
-        assert 0.5 <= r <= 1.25, (name, r)
+    ratio = dict(zip(model.names, np.median(predicted / u.std(0), axis=0), strict=True))
+    for name in ("recovery_blend", "thrust_scale", "drive_fraction"):
+        assert 0.5 <= ratio[name] <= 1.25, (name, ratio[name])

@@ -10,8 +10,7 @@ import pytest
 
 from rowbayes.cli import main
 from rowbayes.infer import load_model_spec
-from rowbayes.study import SENSOR_SETS, binomial_range
-from rowbayes.study._local import feature_fisher, fisher, posterior_cov
+from rowbayes.study import SENSOR_SETS, binomial_range, feature_fisher, fisher, posterior_cov
 
 MODELS = Path(__file__).parents[1] / "models"
 COHORT = Path(__file__).parent / "data" / "misspecified_cohort" / "features.csv"
@@ -208,22 +207,53 @@ def test_protocol_information_grows_with_strokes_sessions_and_less_noise(protoco
     quiet = table[table["noise"] == 1].set_index(key[:1] + ["sessions", "strokes"])
     loud = table[table["noise"] == 10000].set_index(key[:1] + ["sessions", "strokes"])
     assert np.all(quiet[sd].to_numpy() <= loud[sd].to_numpy() + 1e-9)
-    # the information-gain bounds bracket (each is a Monte Carlo mean)
-    gap = table["eig_upper_nats"] - table["eig_lower_nats"]
-    assert np.all(gap > -3 * np.hypot(table["eig_upper_se"], table["eig_lower_se"]))
+
+
+def test_information_gain_bounds_bracket_the_exact_linear_gaussian_value():
+    """With features linear in the parameters (μ = A u, prior N(0, I)) the expected
+    information gain is exactly ½ log det(I + Aᵀ C⁻¹ A). The prior-contrastive lower and the
+    nested Monte Carlo upper bound of the protocol study must bracket it within 3 Monte Carlo
+    standard errors, and at 1023 inner draws, far from their log(1024) cap, be close to it."""
+    from types import SimpleNamespace
+
+    from rowbayes.study._protocol import _EIG_INNER, _EIG_OUTER, _eig_bounds
+
+    rng = np.random.default_rng(3)
+    A = 0.8 * rng.normal(size=(3, 2))  # [feature, param]
+    u = rng.standard_normal((_EIG_OUTER + _EIG_INNER, 2))
+    sigma, offset, counts = np.array([1.0, 0.5, 2.0]), np.array([0.3, 0.2, 0.5]), np.array([10.0])
+    noise = (rng.standard_normal((_EIG_OUTER, 3, 1)), rng.standard_normal((_EIG_OUTER, 3)))
+    lo, lo_se, up, up_se = _eig_bounds(
+        SimpleNamespace(offset=offset),
+        {30.0: u @ A.T},
+        (30.0,),
+        np.arange(3),
+        counts,
+        sigma,
+        1,
+        np.arange(len(u)),
+        noise,
+    )
+    C = sigma**2 / counts[0] + offset**2
+    exact = 0.5 * np.linalg.slogdet(np.eye(2) + A.T @ (A / C[:, None]))[1]
+    assert 0.5 < exact < 3.0  # a regime where both bounds are informative
+    assert lo - 3 * lo_se <= exact <= up + 3 * up_se, (lo, exact, up)
+    assert up - lo < 0.5, (lo, up)
 
 
 def test_protocol_ranks_at_chance_when_the_data_say_nothing(protocol):
     """With the stroke noise 10⁴ times the table's, the posterior is the prior and the best
     posterior mean is the true best no more often than chance (1 in 4 athletes): inside the
     99.9 % binomial range over the 300 cohorts. A ranking of truth plus noise would beat it."""
-    _, table = protocol
+    out, table = protocol
+    n = json.loads((out / "summary.json").read_text())["cohorts"]  # those whose strokes solved
+    assert n >= 290
     noisy = table[table["noise"] == 10000]
-    lo, hi = binomial_range(300, 0.25, 0.999)
+    lo, hi = binomial_range(n, 0.25, 0.999)
     for p in noisy["p_top_k"]:
-        assert lo <= round(p * 300) <= hi, p
+        assert lo <= round(p * n) <= hi, p
     quiet = table[(table["noise"] == 1) & (table["rates"] != table["rates"].iloc[0])]
-    assert quiet["p_top_k"].max() > hi / 300  # rate steps rank better than chance
+    assert quiet["p_top_k"].max() > hi / n  # rate steps rank better than chance
 
 
 def test_protocol_summary_names_the_smallest_protocol(protocol):

@@ -211,7 +211,16 @@ def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
     assert err.startswith("rowbayes: error:") and "\n" not in err
 
     other = tmp_path / "other"
-    StudyFolder(other, "protocol", {"seed": 0})
+    StudyFolder(other, "protocol", {"seed": 0}).write_part("done", pd.DataFrame({"x": [1]}))
     assert main([*argv, str(other)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "something else than this study" in err and "\n" not in err
+    assert "holds another study" in err and "\n" not in err
+
+    # a folder of something else is never emptied, not even with --force
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    assert main([*argv, str(mine), "--force"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "holds no rowbayes study" in err and "\n" not in err
+    assert (mine / "notes.txt").read_text() == "keep me"

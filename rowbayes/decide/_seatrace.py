@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .._errors import InputError
 from ._metric import RACE_DISTANCE
 from ._probabilities import Ranking, rank_probabilities
 from ._rank import UNSURE, rankability_reading
@@ -155,7 +156,9 @@ class SeatraceFit:
     def problems(self) -> list[str]:
         """What misses :data:`GATE`, in words (empty: the fit passed)."""
         out = []
-        if not self.rhat_max <= GATE["rhat"]:
+        if not np.isfinite(self.rhat_max):
+            out.append("R-hat needs at least 2 chains (--chains)")
+        elif not self.rhat_max <= GATE["rhat"]:
             out.append(f"R-hat {self.rhat_max:.3f} > {GATE['rhat']}")
         if not self.ess_min >= GATE["ess"]:
             out.append(f"bulk ESS {self.ess_min:.0f} < {GATE['ess']}")
@@ -351,6 +354,13 @@ def seatrace_table(
     """Fit the additive model to ``pieces`` (:class:`~rowbayes.io.Pieces`), rank the athletes
     by their effect in seconds per 2000 m (rank 1 = the fastest; per side with ``sides``,
     athlete → port / starboard / both) and put the classic point answers beside it."""
+    groups = _groups(sorted(pieces.athletes), sides)
+    smallest = min(len(m) for m in groups.values())
+    if top_k >= smallest:
+        raise InputError(
+            f"--top {top_k}: the smallest group ranked has {smallest} athletes",
+            fix=f"use a k below {smallest}",
+        )
     fit = fit_seatrace(pieces, chains=chains, draws=draws, warmup=warmup, seed=seed)
     index = {a: i for i, a in enumerate(fit.athletes)}
     rankings, tables = {}, []

@@ -1,8 +1,10 @@
 """Tables, plots and HTML (the only subpackage that imports matplotlib)."""
 
+from ._design import pit_ecdf_plot as pit_ecdf_plot
 from ._design import profile_figure as profile_figure
 from ._design import protocol_figure as protocol_figure
 from ._design import sd_ratio_figure as sd_ratio_figure
+from ._design import z_contraction_figure as z_contraction_figure
 from ._figures import FIGURES as FIGURES
 from ._figures import figure_params as figure_params
 from ._figures import make_figures as make_figures

@@ -7,7 +7,13 @@ import numpy as np
 
 from ._figures import _pyplot
 
-__all__ = ["sd_ratio_figure", "profile_figure", "protocol_figure"]
+__all__ = [
+    "sd_ratio_figure",
+    "profile_figure",
+    "protocol_figure",
+    "pit_ecdf_plot",
+    "z_contraction_figure",
+]
 
 
 def sd_ratio_figure(result):
@@ -65,4 +71,48 @@ def protocol_figure(result, top: int, target: float):
     ax.set_ylabel(f"P(correct top {top})")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=6)
+    return fig
+
+
+def pit_ecdf_plot(pits: dict, path) -> None:
+    """The PIT-ECDF difference plot of every quantity (``pits``: name -> PIT values) as the
+    PNG ``path``: arviz-plots' ``plot_ecdf_pit``, the ECDF of the PIT values less the uniform
+    CDF, with its simultaneous test. Written atomically."""
+    import arviz_plots as azp
+    import xarray as xr
+
+    from .._atomic import atomic_write
+
+    plt = _pyplot()
+    data = {name: ((f"{name}_sample",), x) for name, x in pits.items()}
+    dt = xr.DataTree.from_dict({"prior_sbc": xr.Dataset(data)})
+    pc = azp.plot_ecdf_pit(
+        dt, sample_dims=[f"{n}_sample" for n in data], backend="matplotlib", col_wrap=4
+    )
+    atomic_write(path, lambda tmp: pc.savefig(tmp, format="png"), force=True)
+    plt.close("all")
+
+
+def z_contraction_figure(ranks):
+    """Posterior z-score against contraction per parameter of an SBC study's rows (Schad,
+    Betancourt & Vasishth 2021): calibrated fits scatter in |z| ≲ 2; contraction near 1
+    means the data inform the parameter, near 0 that the posterior is the prior."""
+    plt = _pyplot()
+    names = [
+        n
+        for n in dict.fromkeys(ranks["quantity"])
+        if ranks.loc[ranks["quantity"] == n, "contraction"].notna().any()
+    ]
+    fig, axes = plt.subplots(
+        1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.0), squeeze=False
+    )
+    for ax, name in zip(axes[0], names, strict=False):
+        g = ranks[ranks["quantity"] == name]
+        ax.scatter(g["contraction"], g["z"], s=8, alpha=0.6)
+        ax.axhline(2.0, color="grey", lw=0.8, ls="--")
+        ax.axhline(-2.0, color="grey", lw=0.8, ls="--")
+        ax.set_xlim(min(-0.05, float(g["contraction"].min()) - 0.05), 1.05)
+        ax.set_title(name)
+        ax.set_xlabel("posterior contraction")
+    axes[0][0].set_ylabel("posterior z-score")
     return fig

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .._errors import InputError
+from ..infer import NOT_MEASURED
 from ._figures import _pyplot
 from ._lineups import lineup_bars
 from ._ranks import metric_forest, pairwise_matrix, rank_heatmap
@@ -41,7 +42,6 @@ VERDICT_WORDS = {
     "fragile": "FRAGILE, not measured: the answer rests on the simulator being right to "
     "within what real sessions are known to miss",
 }
-_FLAGGED = ("prior", "fragile")
 _SHOWN_PROBLEMS = 8  # gate problems listed before the rest fold away
 _BADGE = {
     "identified": "identified",
@@ -223,7 +223,7 @@ def _badge(verdict: str) -> str:
 
 
 def _verdict_cell(html: str, verdict: str, reason: str = "") -> tuple[str, str]:
-    cls = "flag" if verdict in _FLAGGED else ""
+    cls = "flag" if verdict in NOT_MEASURED else ""
     title = f' title="{escape(reason)}"' if reason else ""
     return f"<span{title}>{html} {_badge(verdict)}</span>" if verdict else html, cls
 
@@ -449,7 +449,7 @@ def _cohort_section(tree, summary, verdicts, per_athlete, athletes) -> str:
             "sensors measure each parameter is not known here.</div>"
         )
     parts.append(_table(header, rows))
-    reasons = verdicts[verdicts.verdict.isin(_FLAGGED)]
+    reasons = verdicts[verdicts.verdict.isin(NOT_MEASURED)]
     if not reasons.empty:
         parts.append(
             "<details><summary>why each red cell is not a measurement</summary>"
@@ -474,7 +474,7 @@ def _cohort_section(tree, summary, verdicts, per_athlete, athletes) -> str:
             # a population location or scale of a parameter the athletes' strokes do not
             # measure is the prior's too
             base = r.parameter.removesuffix("_loc").removesuffix("_scale")
-            bad = verdicts[(verdicts.parameter == base) & verdicts.verdict.isin(_FLAGGED)]
+            bad = verdicts[(verdicts.parameter == base) & verdicts.verdict.isin(NOT_MEASURED)]
             cell = escape(r.parameter + (f"[{r.element}]" if r.element else ""))
             if not bad.empty:
                 n = len(verdicts[verdicts.parameter == base])
@@ -517,7 +517,7 @@ def _forest(tree, parameter: str, verdicts: pd.DataFrame) -> str:
     flagged = 0
     for a in da["athlete"].values:
         verdict, _ = _verdict_of(verdicts, parameter, str(a))
-        if verdict in _FLAGGED:
+        if verdict in NOT_MEASURED:
             flagged += 1
             labels.append(f"{a} ({verdict.upper()})")
         else:
@@ -591,7 +591,7 @@ def _ranks(tree, ranks, athletes, verdicts, sources) -> dict:
         notes = []
         reading = "rankability: not stored in the ranks tables (rowbayes rank prints it)"
         label = "metric (see the ranks table)"
-    flagged = int(table.get("verdict", pd.Series(dtype=str)).isin(_FLAGGED).sum())
+    flagged = int(table.get("verdict", pd.Series(dtype=str)).isin(NOT_MEASURED).sum())
     if ranks is not None and flagged:
         notes.append(
             f"NOTE: for {flagged}/{len(table)} athletes the ranks' verdict is prior or fragile: "
@@ -732,7 +732,7 @@ def _lineups_section(table, verdicts, sources) -> str:
     header = ["rank", "seats, bow to stroke", "expected 2000 m time [s]", "90 % interval [s]"]
     header += ["P(best) ± MCSE", "expected regret [s]"]
     rowing = set(table[seats].to_numpy().ravel())
-    flagged = verdicts[verdicts.verdict.isin(_FLAGGED) & verdicts.athlete.isin(rowing)]
+    flagged = verdicts[verdicts.verdict.isin(NOT_MEASURED) & verdicts.athlete.isin(rowing)]
     parts = [
         _para(
             f"From {sources.get('lineups', 'the lineups table')} (rowbayes lineup), least "

@@ -10,6 +10,12 @@ from ._executor import run_tasks as run_tasks
 from ._folder import StudyFolder as StudyFolder
 from ._identify import SENSOR_SETS as SENSOR_SETS
 from ._identify import identifiability_study as identifiability_study
+from ._local import LocalModel as LocalModel
+from ._local import design_information as design_information
+from ._local import feature_fisher as feature_fisher
+from ._local import fisher as fisher
+from ._local import local_model as local_model
+from ._local import posterior_cov as posterior_cov
 from ._protocol import protocol_study as protocol_study
 from ._sbc import LEVELS as LEVELS
 from ._sbc import SBCResult as SBCResult

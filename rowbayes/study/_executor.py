@@ -121,15 +121,16 @@ def run_tasks(
 
 def _run_processes(fn, tasks, todo, workers, done) -> None:
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_setup_worker) as pool:
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_setup_worker)
+    try:
         futures = {pool.submit(fn, *tasks[k]): k for k in todo}
-        try:
-            for future in as_completed(futures):
-                done(futures[future], future.result())
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+        for future in as_completed(futures):
+            done(futures[future], future.result())
+    except BaseException:
+        # an error or Ctrl-C: drop the queued chunks and do not wait for the running ones
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _run_dask(fn, tasks, todo, workers, scheduler, done) -> None:

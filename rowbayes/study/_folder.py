@@ -50,8 +50,9 @@ def rounded(x, digits: int = SUMMARY_DIGITS):
 class StudyFolder:
     """``DIR`` of one study (see the module docstring).
 
-    ``settings`` (JSON-able) identify the study: a folder holding another study's manifest,
-    or files of something else, is refused unless ``force``, which empties it first.
+    ``settings`` (JSON-able) identify the study. A folder holding the same study is resumed;
+    one holding another study is refused unless ``force`` (or unless it has no finished work
+    yet), which empties it first; a non-empty folder that holds no study is never emptied.
     """
 
     def __init__(self, path: str | Path, kind: str, settings: dict, force: bool = False):
@@ -64,16 +65,21 @@ class StudyFolder:
                 fix="give a folder name",
             )
         if self.path.is_dir() and any(self.path.iterdir()):
-            same = self._stored() == self.manifest
-            if force:
-                self._empty()
-            elif not same:
+            stored = self._stored()
+            if not isinstance(stored, dict) or "study" not in stored:
                 raise InputError(
-                    "output folder holds something else than this study (other settings or "
-                    "other files)",
+                    "output folder is not empty and holds no rowbayes study; it is never emptied",
                     path=self.path,
-                    fix="pass --force to replace it, or choose another --out",
+                    fix="choose a new or an empty folder",
                 )
+            if stored != self.manifest:
+                if not (force or self._unfinished()):
+                    raise InputError(
+                        "output folder holds another study (other settings)",
+                        path=self.path,
+                        fix="pass --force to replace it, or choose another --out",
+                    )
+                self._empty()
         elif not self.path.exists():
             check_folder(self.path.parent if str(self.path.parent) else Path("."))
             self.path.mkdir()
@@ -81,6 +87,12 @@ class StudyFolder:
         self.parts = self.path / "parts"
         self.parts.mkdir(exist_ok=True)
         self.write_json("manifest.json", self.manifest, digits=12)
+
+    def _unfinished(self) -> bool:
+        """Only a manifest and an empty ``parts/``: a study that stopped before any work."""
+        names = {p.name for p in self.path.iterdir()}
+        parts = self.path / "parts"
+        return names <= {"manifest.json", "parts"} and not (parts.is_dir() and any(parts.iterdir()))
 
     def _stored(self):
         try:

@@ -72,7 +72,18 @@ def sensor_sets(spec: ModelSpec, table: pd.DataFrame, names: str | None) -> dict
     of. A named set the table cannot serve is an error naming the missing column."""
     have = {c for c in table.columns if pd.to_numeric(table[c], errors="coerce").notna().any()}
     chosen = {"config": tuple(spec.features)}
+
+    def check(name, feats):
+        missing = [f for f in feats if f not in have]
+        if missing:
+            raise InputError(
+                f"sensor set {name} needs {', '.join(missing)}, which the design table lacks",
+                column=missing[0],
+                fix="give a table with those columns, or leave that set out of --sensors",
+            )
+
     if names is None:
+        check("config", chosen["config"])
         for name, feats in SENSOR_SETS.items():
             if set(feats) <= have and feats != chosen["config"]:
                 chosen[name] = feats
@@ -85,13 +96,7 @@ def sensor_sets(spec: ModelSpec, table: pd.DataFrame, names: str | None) -> dict
                 fix=f"use config or {', '.join(SENSOR_SETS)}",
             )
         feats = chosen["config"] if name == "config" else SENSOR_SETS[name]
-        missing = [f for f in feats if f not in have]
-        if missing:
-            raise InputError(
-                f"sensor set {name} needs {', '.join(missing)}, which the design table lacks",
-                column=missing[0],
-                fix="give a table with those columns, or leave that set out of --sensors",
-            )
+        check(name, feats)
         out[name] = feats
     return out
 
@@ -233,6 +238,8 @@ def _learned(tree, spec: ModelSpec, table, features, sigma, offset, prior_sd, pr
         else np.ones(n)
     )
     for j, f in enumerate(spec.features):
+        if f not in features:  # a sensor set studied without this observed feature
+            continue
         i = features.index(f)
         if tau is not None:
             sigma[i] = tau[j] * data.feature_scale[j]

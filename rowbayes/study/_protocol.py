@@ -3,8 +3,10 @@ rowed.
 
 A protocol is a sensor set, stroke rates (one rate, or rate steps with the strokes split
 evenly), strokes per athlete per session, a sensor noise factor (on the design table's stroke
-noise) and a number of sessions (each with its own offsets: the sensors remounted, another
-day's drag). For each, over ``replicates`` cohorts drawn from the config's hierarchical prior
+noise) and a number of sessions. The fitted model gives each athlete one offset per feature
+for all their strokes, so to it more sessions are more strokes, never fresh offsets (a model
+with one offset per session would gain more; rowbayes does not fit one). For each, over
+``replicates`` cohorts drawn from the config's hierarchical prior
 (the design table's number of athletes), with the linearised model of
 :mod:`rowbayes.study._local`:
 
@@ -119,21 +121,32 @@ def protocol_study(
         u = _posterior_cohorts(model, tree, replicates)
     flat = u.reshape(-1, u.shape[-1])
     all_rates = sorted({r for rs in rate_sets for r in rs})
-    mu, J = {}, {}
-    for r in all_rates:
-        mu[r], J[r] = model.at(flat, np.full(len(flat), r))
+    J = {r: model.at(flat, np.full(len(flat), r))[1] for r in all_rates}
     metric, grad = _metric(model, flat)
     ok = (
         np.isfinite(metric)
         & np.isfinite(grad).all(-1)
         & np.all([np.isfinite(J[r]).all((1, 2)) for r in all_rates], axis=0)
-    ).reshape(replicates, n_athletes)
-    keep = ok.all(axis=1)  # cohorts whose every athlete's strokes solved
+    )
+    keep = ok.reshape(replicates, n_athletes).all(axis=1)  # cohorts whose every stroke solved
+    if not keep.any():
+        raise InputError(
+            "no simulated cohort's strokes could be solved at these rates",
+            fix="check --rates against the preset's stroke rates",
+        )
+    # unsolved athletes carry no information (their cohorts are left out of P(top k))
+    J = {r: np.where(ok[:, None, None], j, 0.0) for r, j in J.items()}
+    grad = np.where(ok[:, None], grad, 0.0)
     z_w = rng.standard_normal(u.shape)  # common random numbers for every protocol
-    eig_pool = rng.permutation(len(flat))[: _EIG_OUTER + _EIG_INNER]
+    # the information-gain bounds: their own prior draws of one athlete, a fixed number
+    eig_rng = np.random.default_rng([seed, 1])
+    eig_u = model.prior_points(eig_rng, _EIG_OUTER + _EIG_INNER)
+    mu = {r: model.at(eig_u, np.full(len(eig_u), r))[0] for r in all_rates}
+    eig_ok = np.all([np.isfinite(m).all(1) for m in mu.values()], axis=0)
+    eig_pool = np.flatnonzero(eig_ok)
     eig_noise = (  # ε per (feature, rate) and ζ per feature of the outer draws' data
-        rng.standard_normal((_EIG_OUTER, len(model.features), max(map(len, rate_sets)))),
-        rng.standard_normal((_EIG_OUTER, len(model.features))),
+        eig_rng.standard_normal((_EIG_OUTER, len(model.features), max(map(len, rate_sets)))),
+        eig_rng.standard_normal((_EIG_OUTER, len(model.features))),
     )
 
     grid = list(itertools.product(sets.items(), rate_sets, strokes_per_athlete, noise, sessions))
@@ -144,7 +157,9 @@ def protocol_study(
         counts = np.full(len(rs), n / len(rs))
         jac = np.stack([J[r][:, idx] for r in rs], axis=1)  # [point, rate, feature, param]
         sigma = factor * model.sigma[idx]
-        info = fisher(jac, counts, sigma, model.offset[idx], n_sessions)
+        # the fit gives an athlete one offset per feature for all their strokes: more sessions
+        # are more strokes to it, not fresh offsets
+        info = fisher(jac, counts * n_sessions, sigma, model.offset[idx])
         cov = posterior_cov(info, model.prior_sd)
         sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
         metric_sd = np.sqrt(np.einsum("np,npq,nq->n", grad, cov, grad))
@@ -158,7 +173,7 @@ def protocol_study(
                 info * np.multiply.outer(*[model.prior_sd] * 2) + np.eye(len(model.prior_sd))
             )[1]
         )
-        good = ok.ravel()
+        good = ok
         row = {
             "sensors": set_name,
             "rates": ",".join(f"{r:g}" for r in rs),
@@ -303,13 +318,14 @@ def _p_top_k(model, u, metric, info, cov, z_w, keep, k: int):
 def _eig_bounds(model, mu, rates, idx, counts, sigma, sessions, pool, noise):
     """Prior-contrastive lower and nested Monte Carlo upper bounds on the expected
     information gain about one athlete's parameters [nats], each with its Monte Carlo
-    standard error. The data: each session's per-rate mean features ~ N(μ(u), C_f); the
-    average of ``sessions`` sessions has C_f / sessions. ``noise``: (ε [outer, feature, rate],
-    ζ [outer, feature]) standard normals, y = μ + D^½ ε + s ζ 1."""
+    standard error. The data: the per-rate mean features of all ``sessions`` sessions'
+    strokes ~ N(μ(u), C_f), one offset for all of them (as the fit has). ``noise``:
+    (ε [outer, feature, rate], ζ [outer, feature]) standard normals, y = μ + D^½ ε + s ζ 1."""
     outer, inner = pool[:_EIG_OUTER], pool[_EIG_OUTER:]
+    noise = (noise[0][: len(outer)], noise[1][: len(outer)])
     means = np.stack([mu[r][:, idx] for r in rates], axis=-1)  # [point, feature, rate]
     d_inv = sessions * counts[None, :] / sigma[:, None] ** 2  # [feature, rate]
-    s2 = model.offset[idx] ** 2 / sessions
+    s2 = model.offset[idx] ** 2  # one offset for all sessions, as the fit has
     k = s2 / (1.0 + s2 * d_inv.sum(axis=1))  # [feature]
     eps, zeta = noise[0][:, idx, : len(rates)], noise[1][:, idx]
     y = means[outer] + eps / np.sqrt(d_inv)[None] + (np.sqrt(s2) * zeta)[:, :, None]

@@ -491,10 +491,12 @@ def sbc(
 
 def rank_uniformity(ranks: np.ndarray, n_ranks: int, bins: int = 10) -> float:
     """p-value of a chi-square test that ``ranks`` (0..n_ranks) are uniform, in ``bins``
-    equal-width bins (``n_ranks + 1`` must be a multiple of ``bins``)."""
+    equal-width bins (``n_ranks + 1`` must be a multiple of ``bins``); ranks below 0 (a
+    replicate whose draws were not finite) are left out."""
     if (n_ranks + 1) % bins:
         raise ValueError(f"n_ranks + 1 = {n_ranks + 1} is not a multiple of bins={bins}")
-    counts = np.bincount(np.asarray(ranks) * bins // (n_ranks + 1), minlength=bins)
+    ranks = np.asarray(ranks)
+    counts = np.bincount(ranks[ranks >= 0] * bins // (n_ranks + 1), minlength=bins)
     return float(stats.chisquare(counts).pvalue)
 
 

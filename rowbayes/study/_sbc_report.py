@@ -81,51 +81,13 @@ def replicates_table(ranks: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-def _plot_pit(ranks: pd.DataFrame, path) -> None:
-    """The PIT-ECDF difference plot of every quantity (arviz-plots' ``plot_ecdf_pit``: the
-    ECDF of the PIT values less the uniform CDF, with its simultaneous test)."""
-    import arviz_plots as azp
-    import matplotlib.pyplot as plt
-    import xarray as xr
-
-    data = {}
+def _pits(ranks: pd.DataFrame) -> dict:
+    """Quantity -> its finite PIT values."""
+    out = {}
     for name in _quantities(ranks):
         pit = ranks.loc[ranks["quantity"] == name, "pit"].to_numpy(float)
-        data[name] = ((f"{name}_sample",), pit[np.isfinite(pit)])
-    dt = xr.DataTree.from_dict({"prior_sbc": xr.Dataset(data)})
-    pc = azp.plot_ecdf_pit(
-        dt, sample_dims=[f"{n}_sample" for n in data], backend="matplotlib", col_wrap=4
-    )
-    pc.savefig(path)
-    plt.close("all")
-
-
-def _plot_z_contraction(ranks: pd.DataFrame, path) -> None:
-    """Posterior z-score against contraction per parameter (Schad, Betancourt & Vasishth 2021):
-    calibrated fits scatter in |z| ≲ 2; contraction near 1 means the data inform the
-    parameter, near 0 that the posterior is the prior."""
-    import matplotlib.pyplot as plt
-
-    names = [
-        n
-        for n in _quantities(ranks)
-        if ranks.loc[ranks["quantity"] == n, "contraction"].notna().any()
-    ]
-    fig, axes = plt.subplots(
-        1, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 3.0), squeeze=False
-    )
-    for ax, name in zip(axes[0], names):
-        g = ranks[ranks["quantity"] == name]
-        ax.scatter(g["contraction"], g["z"], s=8, alpha=0.6)
-        ax.axhline(2.0, color="grey", lw=0.8, ls="--")
-        ax.axhline(-2.0, color="grey", lw=0.8, ls="--")
-        ax.set_xlim(min(-0.05, float(g["contraction"].min()) - 0.05), 1.05)
-        ax.set_title(name)
-        ax.set_xlabel("posterior contraction")
-    axes[0][0].set_ylabel("posterior z-score")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        out[name] = pit[np.isfinite(pit)]
+    return out
 
 
 def _summary(uniformity: pd.DataFrame, coverage: pd.DataFrame, reps: pd.DataFrame) -> dict:
@@ -231,8 +193,10 @@ def write_sbc_outputs(
     folder.write_table("replicates.csv", reps)
     plots = folder.path / "plots"
     plots.mkdir(exist_ok=True)
-    _plot_pit(ranks, plots / "pit_ecdf.png")
-    _plot_z_contraction(ranks, plots / "z_contraction.png")
+    from ..report import pit_ecdf_plot, z_contraction_figure
+
+    pit_ecdf_plot(_pits(ranks), plots / "pit_ecdf.png")
+    folder.write_figure("plots/z_contraction.png", z_contraction_figure(ranks))
     summary = _summary(uniformity, coverage, reps)
     folder.write_json("summary.json", summary)
     text = _markdown(summary, spec, reps, misspecified)
