@@ -1379,7 +1379,11 @@ def _cmd_design(args) -> int:
         settings["posterior"] = str(args.posterior)
         options["tree"] = tree
     folder = study.StudyFolder(args.out, args.study, settings, force=args.force)
-    summary = run(spec, table, folder, progress=not args.quiet, **options)
+    try:
+        summary = run(spec, table, folder, progress=not args.quiet, **options)
+    except InputError:
+        folder.discard_if_unfinished()
+        raise
     print(summary)
     print(f"wrote {folder.path}/ (summary.md, summary.json and tables)", file=sys.stderr)
     return 0

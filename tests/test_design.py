@@ -152,11 +152,30 @@ def test_design_input_errors_are_one_line(tmp_path, capsys):
             "stroke_power",
         )
     )
+    # an option the study itself refuses, after the folder was made: no folder is left
+    cases.append(
+        (
+            [
+                "design",
+                "protocol",
+                "--model",
+                seed,
+                "--table",
+                table,
+                "--top",
+                "99",
+                "--out",
+                str(tmp_path / "d"),
+            ],
+            "--top 99",
+        )
+    )
     for args, needle in cases:
         capsys.readouterr()
         assert main(args) == 2, args
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and needle in err, err
+        assert not Path(args[args.index("--out") + 1]).exists(), args
 
 
 @pytest.fixture(scope="module")

@@ -58,6 +58,7 @@ class StudyFolder:
     def __init__(self, path: str | Path, kind: str, settings: dict, force: bool = False):
         self.path = Path(path)
         self.manifest = {"study": kind, "settings": rounded(settings, 12)}
+        self.created = False  # whether this run made the folder (see discard_if_unfinished)
         if os.path.lexists(self.path) and not self.path.is_dir():
             raise InputError(
                 "--out is not a folder; it is never replaced",
@@ -83,10 +84,17 @@ class StudyFolder:
         elif not self.path.exists():
             check_folder(self.path.parent if str(self.path.parent) else Path("."))
             self.path.mkdir()
+            self.created = True
         check_folder(self.path)
         self.parts = self.path / "parts"
         self.parts.mkdir(exist_ok=True)
         self.write_json("manifest.json", self.manifest, digits=12)
+
+    def discard_if_unfinished(self) -> None:
+        """Remove the folder this run made if the study stopped before any work (a bad
+        option found by the study itself): an error leaves no output behind."""
+        if self.created and self.path.is_dir() and self._unfinished():
+            shutil.rmtree(self.path)
 
     def _unfinished(self) -> bool:
         """Only a manifest and an empty ``parts/``: a study that stopped before any work."""
