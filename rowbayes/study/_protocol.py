@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -205,7 +206,7 @@ def protocol_study(
     folder.write_table("protocols.csv", result)
     folder.write_table("smallest.csv", smallest)
     _plot(result, top, target, folder)
-    chance = 1.0 / _n_choose_k(n_athletes, top)
+    chance = 1.0 / math.comb(n_athletes, top)
     summary = {
         "study": "protocol",
         "athletes": n_athletes,
@@ -350,12 +351,6 @@ def _quad(x, d_inv, k):
     """xᵀ C⁻¹ x summed over features for x [..., feature, rate] (Sherman–Morrison)."""
     a = np.sum(d_inv * x**2, axis=-1) - k * np.sum(d_inv * x, axis=-1) ** 2
     return a.sum(axis=-1)
-
-
-def _n_choose_k(n: int, k: int) -> int:
-    from math import comb
-
-    return comb(n, k)
 
 
 def _smallest(result: pd.DataFrame, target: float) -> pd.DataFrame:
