@@ -439,10 +439,19 @@ def _cmd_analyze(args) -> int:
             n_drive=args.n_drive,
             n_recovery=args.n_recovery,
             read_options=_read_options(args, path),
+            forward=args.forward,
         )
         frames.append(df)
         cleaned = ", ".join(f"{k}={v}" for k, v in report.items() if k != "file" and v)
         print(f"{path}: {cleaned}", file=sys.stderr)
+        if report.get("direction_uncertain"):
+            print(
+                f"{path}: WARNING the direction of travel is uncertain from the acceleration "
+                "and the drive timing; a session read backwards has every feature wrong: pass "
+                "--forward AXIS (the sensor axis pointing to the bow, e.g. +x) if the mounting "
+                "is known",
+                file=sys.stderr,
+            )
     table = pd.concat(frames, ignore_index=True)
     write_table(table, out, force=args.force)
     print(f"wrote {out}: {len(table)} strokes from {len(args.files)} file(s)", file=sys.stderr)
@@ -1095,6 +1104,13 @@ def _add_analyze(sub) -> None:
         "--no-unit-check",
         action="store_true",
         help="IMU files: skip the check that values look like m/s² with gravity and rad/s",
+    )
+    a.add_argument(
+        "--forward",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="IMU files: the sensor axis that points (roughly) to the bow (a negative one as "
+        "--forward=-x); default: from the acceleration's shape, checked against the drive's "
+        "timing",
     )
     a.add_argument(
         "--on-bad-curve",

@@ -26,6 +26,7 @@ __all__ = [
     "strokes_from_recording",
     "strokes_from_quiske",
     "TABLE_COLUMNS",
+    "FORWARD_AXES",
 ]
 
 #: Columns of a features table, in order.
@@ -47,7 +48,73 @@ COVARIATE_OF_CHANNEL = {"speed": "gps_speed", "power": "stroke_power"}
 _QUISKE_FS = 100.0  # rate at which Quiske's time-normalised curves are laid end to end [Hz]
 
 
-def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
+#: Axis names for ``forward``: the sensor axis that points (roughly) to the bow.
+FORWARD_AXES = {
+    f"{sign}{axis}": (1.0 if sign == "+" else -1.0) * np.eye(3)[i]
+    for i, axis in enumerate("xyz")
+    for sign in "+-"
+}
+
+
+def _forward_vector(forward):
+    """``forward`` as a sensor-frame vector (3,) or None (estimated)."""
+    if forward is None:
+        return None
+    if isinstance(forward, str):
+        if forward not in FORWARD_AXES:
+            raise ValueError(f"forward={forward!r} must be one of {', '.join(FORWARD_AXES)}")
+        return FORWARD_AXES[forward]
+    v = np.asarray(forward, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or not v.any():
+        raise ValueError(f"forward must be a nonzero finite 3-vector, got {forward!r}")
+    return v
+
+
+def _drive_timing(ss: StrokeSet) -> tuple[float, float, float]:
+    """The median drive fraction [-] of a session's found finishes in strokes within 10 % of
+    its median rate (not those of a start or a rate change), the share of those strokes with
+    a found finish [-], and that rate [spm]; NaN for fewer than 5 strokes."""
+    if ss.n_strokes < 5:
+        return float("nan"), float("nan"), float("nan")
+    T = float(np.median(ss.period))
+    steady = np.abs(ss.period / T - 1) < 0.1
+    found = steady & ((ss.quality & QUALITY_FLAGS["no_finish"]) == 0)
+    df = float(np.median(ss.drive_fraction[found])) if found.any() else float("nan")
+    return df, found.sum() / max(steady.sum(), 1), 60.0 / T
+
+
+def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool | None:
+    """Whether a slow session (below 30 spm) read one way, ``first``, was read backwards,
+    judged from the segmentation the other way, ``other``; None if it is not slow.
+
+    Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
+    Kleshnev's rhythm). Read backwards, a session shows a longer drive (about 1 - d for a
+    drive fraction d, or the catch put at the drive's peak) and finishes that are missing or
+    scatter. So the other reading is taken where it finds the finish in over 20 % more of the
+    strokes, or in as many (within 10 %) with a drive shorter by over 0.05 of the stroke.
+    """
+    df, found, rate = _drive_timing(first)
+    if not rate < _TIMING_RATE_SPM:
+        return None
+    df_o, found_o, _ = _drive_timing(other)
+    if not df_o > _TIMING_LEAST:
+        return False
+    return bool(
+        found_o > found + 0.2
+        or (found_o >= found - 0.1 and (np.isnan(df) or df_o < df - _TIMING_MARGIN))
+    )
+
+
+_TIMING_RATE_SPM, _TIMING_MARGIN, _TIMING_LEAST = 30.0, 0.05, 0.2
+#: A first reading below 30 spm with a drive under this share of the stroke [-] and a finish in
+#: over 90 % of its strokes is not read the other way.
+_TIMING_CLEAN = 0.4
+#: Forward asymmetry (rowbayes.signal.forward_asymmetry) weaker than this is reported as an
+#: uncertain direction of travel when the drive timing does not settle it either.
+WEAK_ASYMMETRY = 0.1
+
+
+def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forward=None):
     """Segment an IMU :class:`~rowbayes.io.Recording` (every gap-free segment of it).
 
     Returns the StrokeSet (strokes of all segments, in time order) and a report of counts.
@@ -55,18 +122,29 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
     covariates ``gps_speed`` [m/s] and ``stroke_power`` [W]: each stroke's time-weighted mean
     from catch to next catch (:func:`~rowbayes.strokes.stroke_means`, NaN where the channel
     has a gap over 2 s), from all of the channel's samples, across IMU segments.
+
+    ``forward`` is the sensor axis that points to the bow (a name of :data:`FORWARD_AXES`
+    such as ``"+x"``, or a rough direction (3,) in the sensor frame). Without it the direction
+    of travel is taken from the acceleration's asymmetry (the catch dip is the deepest
+    excursion: :func:`~rowbayes.signal.mount_alignment`) and checked against the drive's
+    timing: below 30 spm, where drives are shorter than recoveries, a segment read with a
+    drive over 0.4 of the stroke or finishes missing in over 10 % of its strokes is also read
+    the other way, and that reading is taken where its finishes and drive say so
+    (:func:`_read_backwards`; the report counts ``direction_from_timing``). A segment whose
+    direction neither settles (an asymmetry weaker than :data:`WEAK_ASYMMETRY`, and the
+    timing undecided or the rate 30 spm or more) is counted in ``direction_uncertain``.
     """
     from .signal import hull_signals
     from .strokes import segment
 
-    sets, report = [], Counter()
-    for part in rec.split():
-        if part.duration < 10.0:
-            report["segments_too_short"] += 1
-            continue
+    forward = _forward_vector(forward)
+
+    def cut(part, fwd):
         # The reader's saturation mask: runs at the recording's extremes (its range), also
         # right for a segment whose own extremes are lower.
-        hs = hull_signals(part.t, part.acc, part.gyro, fs=100.0, saturated=part.saturated)
+        hs = hull_signals(
+            part.t, part.acc, part.gyro, fs=100.0, saturated=part.saturated, forward=fwd
+        )
         try:
             ss = segment(
                 hs.t,
@@ -85,6 +163,26 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32):
                 path=rec.path,
                 fix="check that the file is an on-water hull IMU session",
             ) from None
+        return hs, ss
+
+    sets, report = [], Counter()
+    for part in rec.split():
+        if part.duration < 10.0:
+            report["segments_too_short"] += 1
+            continue
+        hs, ss = cut(part, forward)
+        if forward is None:
+            df, found, rate = _drive_timing(ss)
+            weak = abs(hs.report["mount"]["forward_asymmetry"]) < WEAK_ASYMMETRY
+            if rate < _TIMING_RATE_SPM and not (df < _TIMING_CLEAN and found > 0.9):
+                hs_o, ss_o = cut(part, -hs.R[0])
+                if _read_backwards(ss, ss_o):
+                    hs, ss = hs_o, ss_o
+                    report["direction_from_timing"] += 1
+                elif weak:
+                    report["direction_uncertain"] += 1
+            elif weak and not rate < _TIMING_RATE_SPM:
+                report["direction_uncertain"] += 1
         report["segments"] += 1
         report["gyro_bias_calibrated"] += int(bool(hs.report.get("bias_found", False)))
         sets.append(ss)
@@ -224,12 +322,14 @@ def analyze_file(
     n_drive: int = 32,
     n_recovery: int = 32,
     read_options: dict | None = None,
+    forward=None,
 ) -> tuple[pd.DataFrame, dict]:
     """Features table of one file and a report of what was read, cleaned and flagged.
 
     ``athlete_id`` defaults to the file name's part before the first ``_``; ``session_id`` to
     the file name without extension. ``read_options`` go to the format's reader (e.g.
-    ``time_unit`` for :func:`~rowbayes.io.read_imu`).
+    ``time_unit`` for :func:`~rowbayes.io.read_imu`). ``forward``: an IMU file's sensor axis
+    that points to the bow (:func:`strokes_from_recording`); other formats ignore it.
     """
     path = Path(path)
     athlete_id = athlete_id or path.stem.split("_")[0]
@@ -237,7 +337,9 @@ def analyze_file(
     obj = io.read(path, format=format, **(read_options or {}))
     report = {"file": str(path)}
     if isinstance(obj, io.Recording):
-        ss, rep = strokes_from_recording(obj, n_drive=n_drive, n_recovery=n_recovery)
+        ss, rep = strokes_from_recording(
+            obj, n_drive=n_drive, n_recovery=n_recovery, forward=forward
+        )
         report |= {f"cleaning_{k}": v for k, v in obj.cleaning.items()} | rep
         df = features_frame(ss, athlete_id, session_id)
     elif isinstance(obj, io.QuiskeStrokes):
@@ -275,6 +377,7 @@ def analyze_files(
     format="auto",
     n_drive: int = 32,
     n_recovery: int = 32,
+    forward=None,
 ):
     """:func:`analyze_file` over several files; one table, one report per file."""
     frames, reports = [], []
@@ -285,6 +388,7 @@ def analyze_files(
             format=format,
             n_drive=n_drive,
             n_recovery=n_recovery,
+            forward=forward,
         )
         frames.append(df)
         reports.append(rep)

@@ -9,7 +9,7 @@ from rowbayes.cli import main
 from rowbayes.features import FEATURES, simulated_curves, stroke_features
 from rowbayes.io import read_quiske
 from rowbayes.pipeline import TABLE_COLUMNS, analyze_file
-from rowbayes.sim import SEED_MOCK_REAL, preset, steady_state, synthetic_session
+from rowbayes.sim import SEED_MOCK_REAL, preset, replace, steady_state, synthetic_session
 
 
 @pytest.mark.parametrize("name", ["quiske_per_stroke_new.csv", "quiske_per_stroke_seat.csv"])
@@ -296,3 +296,48 @@ def test_quiske_samples_fit_the_single_1x_phone_config(tmp_path, data_dir, capsy
     for name in ("alpha", "beta"):
         assert set(np.ravel(ident["verdict"].sel(parameter=name).values)) <= {"prior", "fragile"}
         assert f"NOT MEASURED {name}" in printed
+
+
+def _phase_error(df, period):
+    """Median distance of the detected catches from the simulator's (at t = k T) [periods]."""
+    return float(((df.t_start / period + 0.5) % 1.0 - 0.5).median())
+
+
+@pytest.mark.parametrize(
+    ("name", "rate", "drive", "blend"), [("8+", 20.0, 0.36, 0.5), ("1x", 18.0, 0.28, 0.0)]
+)
+def test_slow_sessions_are_not_read_backwards(tmp_path, name, rate, drive, blend):
+    """The simulator's 8+ at 20 spm has a drive peak above its catch dip, so the acceleration's
+    asymmetry points the forward axis to the stern; its 1x at 18 spm with a short drive reads
+    scattered finishes that way. Read backwards, the catch sat at the finish (drive fraction
+    0.65 instead of 0.36) or at the drive's peak. The drive's timing turns them round."""
+    p = replace(preset(name), stroke_rate_spm=rate, drive_fraction=drive, recovery_blend=blend)
+    path = _session(tmp_path, p, SEED_MOCK_REAL, seconds=60.0, seed=int(rate))
+    df, rep = analyze_file(path)
+    df = df[df.t_start > 20.0]
+    assert abs(_phase_error(df, p.period)) < 0.01
+    assert df.drive_fraction.median() == pytest.approx(drive, rel=0.02)
+    assert rep["direction_from_timing"] == 1 and not rep.get("direction_uncertain")
+    # the mounting given: the same reading; given the wrong way round: read backwards
+    given, rep_given = analyze_file(path, forward="+x")
+    assert given.drive_fraction.median() == pytest.approx(drive, rel=0.02)
+    assert "direction_from_timing" not in rep_given
+    wrong, _ = analyze_file(path, forward="-x")
+    assert abs(_phase_error(wrong[wrong.t_start > 20.0], p.period)) > 0.1
+
+
+def test_analyze_forward_option(tmp_path, capsys):
+    p = replace(preset("8+"), stroke_rate_spm=20.0, drive_fraction=0.36)
+    path = _session(tmp_path, p, None, seconds=40.0)
+    out = tmp_path / "f.csv"
+    assert main(["analyze", str(path), "--forward=-x", "--out", str(out)]) == 0
+    backwards = pd.read_csv(out)
+    assert main(["analyze", str(path), "--forward", "+x", "--out", str(out), "--force"]) == 0
+    right = pd.read_csv(out)
+    assert right.drive_fraction.median() == pytest.approx(0.36, rel=0.02)
+    assert backwards.drive_fraction.median() > 0.5
+    with pytest.raises(SystemExit) as exc:
+        main(["analyze", str(path), "--forward", "x", "--out", str(out), "--force"])
+    assert exc.value.code == 2
+    with pytest.raises(ValueError, match="forward"):
+        analyze_file(path, forward="up")
