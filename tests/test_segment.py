@@ -301,3 +301,38 @@ def test_segment_covariates_and_grid():
     )
     # Exact up to the linear interpolation of the running integral (dt²/8 per cell edge).
     np.testing.assert_allclose(lin.curves[..., 0], tq, atol=5e-4)
+
+
+@pytest.mark.parametrize(("name", "rate", "drive"), [("8+", 36.0, 0.52), ("1x", 30.0, 0.52)])
+def test_catch_after_a_gentle_recovery(name, rate, drive):
+    """A quintic recovery (blend 1) slows the crew before the catch, so the hull's deepest
+    deceleration comes ~0.1 period before the simulator's catch (its slide-acceleration step
+    at t = k T). Timed on the dip's corner the catch read ~100 ms early and the drive fraction
+    +9 to +11 %; the step is the catch."""
+    p = replace(preset(name), stroke_rate_spm=rate, drive_fraction=drive, recovery_blend=1.0)
+    imu = synthetic_session(jax.random.key(9), p, 60.0, SEED_MOCK_REAL, fs=FS)
+    hs, ss = _run(imu)
+    true_c = np.arange(0.0, 60.0 + 1e-9, p.period)
+    f1, err, _ = _score(ss, true_c, np.full(true_c.size, p.period), t_end=hs.t[-1] - p.period)
+    assert f1 >= 0.99
+    assert abs(np.median(err)) <= 0.010  # s
+    s = (ss.t_start > T_SKIP) & ((ss.quality & QUALITY_FLAGS["no_finish"]) == 0)
+    assert np.median(ss.drive_fraction[s]) == pytest.approx(drive, rel=0.02)
+
+
+def test_step_is_a_jump_not_a_kink():
+    """The catch's step test: a jump is found where it is (to a tenth of a sample); a sharp V
+    (the catch on the water: the acceleration's slope reverses, its value does not jump) and a
+    smooth dip are not steps."""
+    from rowbayes.strokes._segment import _step_near
+
+    k = np.arange(200, dtype=float)
+    at = 100.3  # the jump lies between samples 100 and 101
+    jump = np.where(k > at, -3.0, 0.0) + 0.02 * k
+    vee = 0.08 * np.abs(k - at) - 4.0
+    dip = -4.0 * np.exp(-(((k - at) / 12.0) ** 2))
+    Y = np.stack([jump, vee, dip])
+    lo, hi = np.full(3, 60), np.full(3, 140)
+    pos = _step_near(Y, lo, hi, 4, np.full(3, 0.5))
+    assert pos[0] == pytest.approx(100.5, abs=0.1)
+    assert np.isnan(pos[1]) and np.isnan(pos[2])

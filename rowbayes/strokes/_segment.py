@@ -338,9 +338,13 @@ def _catch_event(tmpl: np.ndarray, centre: int, K: int, h: int) -> np.ndarray:
     The break of the best parabola-then-line fit (:func:`_two_line_break`) over the ``3h + 1``
     samples that end where the template, rising out of its minimum (searched ±K around
     ``centre``), has recovered a quarter of its range: the vertex of the catch dip, or its jump
-    where the acceleration jumps there (the simulator's slide-acceleration discontinuity at
-    t = k·T). The fit window ends in the drive's rise, so on a flat-bottomed dip it finds where
-    the rise starts, not an arbitrary point of the flat bottom.
+    where the acceleration jumps there. The fit window ends in the drive's rise, so on a
+    flat-bottomed dip it finds where the rise starts, not an arbitrary point of the flat bottom.
+
+    Where the template has a step (:func:`_step_near`) from K/2 before its minimum to 3K/2
+    after it, the step is the catch: the simulator's slide acceleration jumps at t = k·T, and
+    with a gentle (quintic) end of the recovery its deepest deceleration comes up to 0.1 of a
+    period before that, where the fit above would put the catch ~100 ms early.
     """
     m, L = tmpl.shape
     rows = np.arange(m)
@@ -352,7 +356,37 @@ def _catch_event(tmpl: np.ndarray, centre: int, K: int, h: int) -> np.ndarray:
     r = np.argmax(after_min & (tmpl >= (y_min + 0.25 * (top - y_min))[:, None]), axis=1)
     r = np.clip(r, 3 * h, L - 1)
     seg = tmpl[rows[:, None], r[:, None] + np.arange(-3 * h, 1)]  # (m, 3h + 1)
-    return r - 3 * h + _two_line_break(seg)
+    brk = r - 3 * h + _two_line_break(seg)
+    least = 0.08 * (top - y_min)
+    step = _step_near(tmpl, i_min - K // 2, i_min + 3 * K // 2, max(4, h // 2), least)
+    return np.where(np.isfinite(step), step, brk)
+
+
+def _step_near(
+    Y: np.ndarray, lo: np.ndarray, hi: np.ndarray, w: int, least: np.ndarray
+) -> np.ndarray:
+    """Position (fractional index) of a step in each row of Y between samples lo and hi; NaN
+    where there is none.
+
+    A step is where the jump between one-sided line fits (:func:`_jump_kernel`) is the same
+    for fits on ``w`` and on ``3w/2`` samples (within 30 %) and at least ``least``: a jump does
+    not depend on the fits' length, while a kink or a bend moves the lines' extrapolations
+    apart in proportion to it (a sharp V, the catch on the water, is a kink, not a step).
+    """
+    m, L = Y.shape
+    J1 = correlate1d(Y, _jump_kernel(w), axis=1, mode="nearest")
+    J2 = correlate1d(Y, _jump_kernel(w + w // 2), axis=1, mode="nearest")
+    pos = np.arange(L)[None, :]
+    inside = (pos >= np.maximum(lo, 2 * w)[:, None]) & (pos <= np.minimum(hi, L - 2 * w)[:, None])
+    A = np.where(inside, np.abs(J1), -np.inf)
+    j = np.argmax(A, axis=1)
+    rows = np.arange(m)
+    a1 = A[rows, j]
+    ok = (a1 >= least) & (np.abs(J2[rows, j] - J1[rows, j]) <= 0.3 * a1)
+    a0, a2 = A[rows, np.maximum(j - 1, 0)], A[rows, np.minimum(j + 1, L - 1)]
+    a0, a2 = np.where(np.isfinite(a0), a0, a1), np.where(np.isfinite(a2), a2, a1)
+    # The jump at position p lies between samples p - 1 and p.
+    return np.where(ok, j - 0.5 + _vertex_offset(a0, a1, a2, maximum=True), np.nan)
 
 
 def _refine_minima_rows(Y: np.ndarray, centre: np.ndarray, half: int) -> np.ndarray:
