@@ -226,54 +226,141 @@ def _check_outputs_in(out: Path, files, force: bool, folders=()) -> None:
             check_writable(out / name, force)
 
 
-# what `demo` writes in its --out folder
-_DEMO_FILES = (
-    "steady_state_summary.csv",
-    "synthetic_session_mock_real.csv",
-    "features.csv",
-    "demo_cohort_features.csv",
-    "demo_cohort_posterior.nc",
-)
+#: `demo`'s record in its --out folder: its settings and, per finished step, the sha256 of
+#: each file the step wrote (see _demo_done).
+_DEMO_MANIFEST = "demo.json"
 _DEMO_FIGURES = ("figures/seed", "figures/8plus")
+_DEMO_STUDY = "identifiability"
+_DEMO_MODEL = "seed_hull_imu"  # a model config in rowbayes/_data/models (the top-level models/)
 
 
-def _demo_inputs() -> list[Path]:
-    """The sample files shipped in data/ (see data/make_samples.py)."""
-    data = Path(__file__).resolve().parents[1] / "data"
-    files = [data / "synthetic_session_A01.csv", data / "rowingdata" / "quiske_per_stroke_new.csv"]
-    missing = [f for f in files if not f.exists()]
-    if missing:
-        raise InputError(
-            "demo sample missing",
-            path=missing[0],
-            fix="run `python data/make_samples.py` from the repository root",
-        )
-    return files
+def _demo_steps() -> dict:
+    """The demo's steps in order: name -> (the step, the files it writes in --out, the steps
+    whose files it reads). A step is redone when one of those was redone in the same run."""
+    from .report import FIGURES
+
+    figures = [f"{d}/{n}" for d in _DEMO_FIGURES for n, _ in FIGURES.values()]
+    study = [f"{_DEMO_STUDY}/summary.md", f"{_DEMO_STUDY}/summary.json"]
+    return {
+        "figures": (_demo_figures, figures, ()),
+        "steady state": (_demo_steady_state, ["steady_state_summary.csv"], ()),
+        "mock-real session": (_demo_mock_real, ["synthetic_session_mock_real.csv"], ()),
+        "analyze samples": (_demo_samples, ["features.csv"], ()),
+        "analyze cohort": (_demo_cohort, ["demo_cohort_features.csv"], ()),
+        "fit": (_demo_fit, ["demo_cohort_posterior.nc"], ("analyze cohort",)),
+        "rank": (_demo_rank, ["ranks.csv", "ranks.pairwise.csv"], ("fit",)),
+        "lineup": (_demo_lineup, ["lineups.csv"], ("fit",)),
+        "identifiability": (_demo_identifiability, study, ("analyze cohort",)),
+        "report": (_demo_report, ["report.html"], ("analyze cohort", "fit", "rank", "lineup")),
+    }
 
 
 def _cmd_demo(args) -> int:
-    import jax
+    import time
+    from importlib.resources import as_file, files
+
+    out = _output_folder(args.out)
+    settings = {"quick": args.quick, "rowbayes": importlib.metadata.version("rowbayes")}
+    done = _demo_done(out, settings, args.force)
+    steps = _demo_steps()
+    written = [f for _, outputs, _ in steps.values() for f in outputs]
+    # the folder is new, an earlier demo's or given with --force: the demo's files in it may be
+    # replaced, never a folder, link or device where one of them belongs
+    folders = ("figures", *_DEMO_FIGURES, _DEMO_STUDY)
+    _check_outputs_in(out, [_DEMO_MANIFEST, *written], True, folders)
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"settings": settings, "done": done}
+    redone: set[str] = set()
+    # the sample data and model configs ship inside the package: found wherever it is installed
+    with as_file(files("rowbayes") / "_data") as data:
+        for i, (name, (step, outputs, needs)) in enumerate(steps.items(), 1):
+            head = f"[demo {i}/{len(steps)}] {name}"
+            if name in done and not redone.intersection(needs):
+                print(f"{head}: reused ({len(done[name])} files of an earlier run, unchanged)")
+                continue
+            print(f"\n{head}")
+            record["done"].pop(name, None)  # until it has finished again
+            _write_demo_record(out, record)
+            t0 = time.perf_counter()
+            step(out, data, args.quick)
+            record["done"][name] = {f: _digest(out / f) for f in outputs if (out / f).is_file()}
+            _write_demo_record(out, record)
+            redone.add(name)
+            print(f"{head}: done in {time.perf_counter() - t0:.0f} s")
+    print(f"\nreport: {out / 'report.html'} (self-contained: open it in a browser)")
+    return 0
+
+
+def _demo_done(out: Path, settings: dict, force: bool) -> dict:
+    """The steps of an earlier demo run in ``out`` with these settings whose files are all as
+    it wrote them (by sha256): what a rerun reuses. A folder that is not empty and holds no
+    demo run, or one with other settings, is refused without ``force``; ``force`` reuses
+    nothing."""
+    import json
+
+    if not out.is_dir() or not any(out.iterdir()):
+        return {}
+    try:
+        record = json.loads((out / _DEMO_MANIFEST).read_text())
+    except (OSError, ValueError):
+        record = None
+    if force:
+        return {}
+    if not isinstance(record, dict) or not isinstance(record.get("done"), dict):
+        raise InputError(
+            "demo output folder is not empty and holds no demo run",
+            path=out,
+            fix="pass --force to write the demo's files into it, or choose another --out",
+        )
+    if record.get("settings") != settings:
+        raise InputError(
+            "demo output folder holds a demo run with other settings (or another version)",
+            path=out,
+            fix="pass --force to redo it, or choose another --out",
+        )
+    return {
+        name: files
+        for name, files in record["done"].items()
+        if isinstance(files, dict)
+        and all((out / f).is_file() and _digest(out / f) == d for f, d in files.items())
+    }
+
+
+def _write_demo_record(out: Path, record: dict) -> None:
+    import json
+
+    from ._atomic import atomic_write
+
+    text = json.dumps(record, indent=2, sort_keys=True) + "\n"
+    atomic_write(out / _DEMO_MANIFEST, lambda p: p.write_text(text), force=True)
+
+
+def _demo_command(argv: list[str]) -> None:
+    """A step of the demo as the command a user would type, with that command's defaults,
+    checks and output; the line is printed so that it can be typed again."""
+    import shlex
+
+    print(f"$ rowbayes {shlex.join(argv)}")
+    args = _parser().parse_args(argv)
+    args.func(args)
+
+
+def _demo_figures(out: Path, data: Path, quick: bool) -> None:
+    from .report import make_figures
+
+    for name, folder in zip(("seed", "8+"), _DEMO_FIGURES, strict=True):
+        paths = make_figures(out / folder, name)
+        print(f"[{name}] {len(paths)} figures in {out / folder}")
+
+
+def _demo_steady_state(out: Path, data: Path, quick: bool) -> None:
     import pandas as pd
 
     from ._atomic import write_table
-    from .report import FIGURES, make_figures
-    from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, steady_state, synthetic_imu
+    from .sim import preset, steady_state
 
-    out = _output_folder(args.out)
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise InputError(
-            "demo output folder is not empty",
-            path=out,
-            fix="pass --force to overwrite, or choose another --out",
-        )
-    figures = [f"{d}/{n}" for d in _DEMO_FIGURES for n, _ in FIGURES.values()]
-    _check_outputs_in(out, [*_DEMO_FILES, *figures], args.force, ("figures", *_DEMO_FIGURES))
-    out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in ("seed", "8+"):
-        fig_dir = out / "figures" / name.replace("+", "plus")
-        paths = make_figures(fig_dir, name)
-        print(f"[{name}] {len(paths)} figures in {fig_dir}")
         p = preset(name)
         st = steady_state(p)
         rows.append(
@@ -285,26 +372,57 @@ def _cmd_demo(args) -> int:
                 "v_max_mps": float(st.v.max()),
                 "split_500m_s": 500.0 / float(st.v_mean),
                 "power_w": float(st.power),
-                "pitch_pp_deg": float((st.theta.max() - st.theta.min()) * 180 / 3.141592653589793),
+                "pitch_pp_deg": float((st.theta.max() - st.theta.min()) * 180 / math.pi),
                 "W_dist_over_E_in": float(st.disturbance_fraction),
             }
         )
     summary = pd.DataFrame(rows)
     write_table(summary, out / "steady_state_summary.csv", force=True)
     print(summary.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+
+
+def _demo_mock_real(out: Path, data: Path, quick: bool) -> None:
+    import jax
+    import pandas as pd
+
+    from ._atomic import write_table
+    from .sim import SEED_MOCK_REAL, corrupt_imu, preset, simulate, synthetic_imu
+
     p = preset("seed")
-    session = 12.0 if args.quick else 60.0
+    session = 12.0 if quick else 60.0
     imu = corrupt_imu(
         jax.random.key(7), synthetic_imu(simulate(p, session, 0.01), p), SEED_MOCK_REAL
     )
     write_table(pd.DataFrame(imu), out / "synthetic_session_mock_real.csv", force=True)
     print(f"synthetic mock-real IMU session: {out / 'synthetic_session_mock_real.csv'}")
 
-    # analyze: the shipped synthetic session and the real Quiske export
+
+def _demo_inputs(data: Path) -> list[Path]:
+    """The shipped sample files the demo analyses besides its cohort (data/make_samples.py)."""
+    samples = data / "samples"
+    files = [
+        samples / "synthetic_session_A01.csv",
+        samples / "rowingdata" / "quiske_per_stroke_new.csv",
+    ]
+    missing = [f for f in files if not f.exists()]
+    if missing:
+        raise InputError(
+            "demo sample missing from the installed package",
+            path=missing[0],
+            fix="reinstall rowbayes (in a checkout: run `python data/make_samples.py`)",
+        )
+    return files
+
+
+def _demo_samples(out: Path, data: Path, quick: bool) -> None:
+    """analyze: the shipped synthetic session and the real Quiske export."""
+    import pandas as pd
+
+    from ._atomic import write_table
     from .pipeline import analyze_file
 
     frames = []
-    for path in _demo_inputs():
+    for path in _demo_inputs(data):
         df, report = analyze_file(path)
         frames.append(df)
         print(
@@ -321,39 +439,102 @@ def _cmd_demo(args) -> int:
         "gps_speed",
     ]
     print(table.groupby("session_id")[cols].median().to_string(float_format=lambda x: f"{x:.4g}"))
-    _demo_fit(out, draws=25 if args.quick else 500)
-    return 0
 
 
-def _demo_fit(out: Path, draws: int = 500) -> None:
-    """analyze -> fit -> summary on the shipped six-athlete cohort, against its known truth."""
+def _demo_cohort(out: Path, data: Path, quick: bool) -> None:
+    """analyze: the shipped six-athlete cohort (one hull-IMU session per athlete)."""
     import pandas as pd
 
     from ._atomic import write_table
-    from .infer import fit_table, load_model_spec, save_datatree
     from .pipeline import analyze_file
 
-    root = Path(__file__).resolve().parents[1]
-    files = sorted((root / "data" / "demo_cohort").glob("*.parquet"))
-    truth_path = root / "data" / "demo_cohort_truth.csv"
-    if not files or not truth_path.exists():
+    folder = data / "samples" / "demo_cohort"
+    files = sorted(folder.glob("*.parquet"))
+    if not files:
         raise InputError(
-            "demo cohort missing",
-            path=root / "data" / "demo_cohort",
-            fix="run `python data/make_samples.py` from the repository root",
+            "demo cohort missing from the installed package",
+            path=folder,
+            fix="reinstall rowbayes (in a checkout: run `python data/make_samples.py`)",
         )
-    frames = [analyze_file(f)[0] for f in files]
-    table = pd.concat(frames, ignore_index=True)
+    table = pd.concat([analyze_file(f)[0] for f in files], ignore_index=True)
     table = table[table.t_start >= 10.0]  # the simulated sessions start from rest
     write_table(table, out / "demo_cohort_features.csv", force=True)
-    print(f"\n[analyze] demo cohort: {len(table)} strokes of {len(files)} athletes")
-    spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    fit = fit_table(table, spec, chains=4, draws=draws, warmup=draws, seed=0, progress=False)
-    save_datatree(fit.tree, out / "demo_cohort_posterior.nc", force=True)
-    print(f"[fit] {spec.name}: NUTS 4 x {draws} draws -> {out / 'demo_cohort_posterior.nc'}")
+    print(
+        f"[analyze] demo cohort: {len(table)} strokes of {len(files)} athletes -> "
+        f"{out / 'demo_cohort_features.csv'}"
+    )
+
+
+def _demo_fit(out: Path, data: Path, quick: bool) -> None:
+    """fit -> summary on the cohort's features, against its known truth."""
+    import pandas as pd
+
+    from .infer import fit_table, load_model_spec, save_datatree
+
+    draws = 25 if quick else 500
+    spec = load_model_spec(data / "models" / f"{_DEMO_MODEL}.toml")
+    features, posterior = out / "demo_cohort_features.csv", out / "demo_cohort_posterior.nc"
+    table, source = _fit_inputs([str(features)], posterior, ["stroke_rate_spm", *spec.features])
+    fit = fit_table(table, spec, chains=4, draws=draws, warmup=draws, seed=0, source=source)
+    save_datatree(fit.tree, posterior, force=True)
+    print(f"[fit] {spec.name}: NUTS 4 x {draws} draws -> {posterior}")
+    truth_path = data / "samples" / "demo_cohort_truth.csv"
     t = pd.read_csv(truth_path).set_index("athlete_id")
     truth = {(p, a): t.at[a, p] for p in t.columns for a in t.index if p != "stroke_rate_spm"}
     _print_fit(fit, truth)
+
+
+def _demo_rank(out: Path, data: Path, quick: bool) -> None:
+    """rank on the rank command's default metric (seconds lost per 2000 m)."""
+    posterior = str(out / "demo_cohort_posterior.nc")
+    _demo_command(["rank", posterior, "--out", str(out / "ranks.csv"), "--force"])
+
+
+def _demo_lineup(out: Path, data: Path, quick: bool) -> None:
+    """lineup in the largest sculling boat the cohort fills (the demo has no sides table,
+    which a sweep boat needs to be real), or a line saying why there is none."""
+    from .sim import BOATS
+
+    posterior = out / "demo_cohort_posterior.nc"
+    n = _load_posterior(str(posterior))["posterior"].sizes["athlete"]
+    boats = [b for b, v in BOATS.items() if not v["sweep"] and v["seats"] <= n]
+    if not boats:
+        (out / "lineups.csv").unlink(missing_ok=True)  # an earlier run's is not this cohort's
+        print(f"skipped: no sculling boat has at most {n} seats")
+        return
+    boat = max(boats, key=lambda b: BOATS[b]["seats"])
+    print(f"{boat}: the largest sculling boat {n} athletes fill")
+    _demo_command(
+        ["lineup", str(posterior), "--boat", boat, "--out", str(out / "lineups.csv"), "--force"]
+    )
+
+
+def _demo_identifiability(out: Path, data: Path, quick: bool) -> None:
+    """design identifiability of the fit's model on the cohort's table."""
+    model = data / "models" / f"{_DEMO_MODEL}.toml"
+    table = out / "demo_cohort_features.csv"
+    study = out / _DEMO_STUDY
+    _demo_command(
+        [
+            "design",
+            "identifiability",
+            "--model",
+            str(model),
+            "--table",
+            str(table),
+            "--out",
+            str(study),
+            "--force",
+        ]
+    )
+
+
+def _demo_report(out: Path, data: Path, quick: bool) -> None:
+    argv = ["report", str(out / "demo_cohort_posterior.nc"), "--ranks", str(out / "ranks.csv")]
+    if (out / "lineups.csv").is_file():
+        argv += ["--lineups", str(out / "lineups.csv")]
+    argv += ["--features", str(out / "demo_cohort_features.csv")]
+    _demo_command([*argv, "--out", str(out / "report.html"), "--force"])
 
 
 def _distinct_inputs(paths, out: Path) -> None:
@@ -1591,12 +1772,18 @@ def _add_report(sub) -> None:
 def _add_demo(sub) -> None:
     d = sub.add_parser(
         "demo",
-        help="run the main job on embedded defaults",
-        description="Figures for both presets, a steady-state summary table and a "
-        "synthetic mock-real IMU session.",
+        help="run the whole job on the sample data shipped in the package",
+        description="Figures for both presets, a steady-state summary table, a synthetic "
+        "mock-real IMU session, then the shipped six-athlete cohort from sensor files to "
+        "decisions: analyze, fit, rank, lineup, design identifiability and one HTML report. "
+        "Run again, it reuses the steps whose files are unchanged (demo.json records them).",
     )
     d.add_argument("--out", default="demo_out", help="output folder")
-    d.add_argument("--force", action="store_true", help="overwrite an existing demo output")
+    d.add_argument(
+        "--force",
+        action="store_true",
+        help="redo every step, and write into a folder that holds no demo run",
+    )
     # the same steps and files with tiny settings (a short session, a short fit): for tests
     d.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
     d.set_defaults(func=_cmd_demo)
