@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: setup
-	$(BIN)/rowbayes demo --out demo_out --force
+	$(BIN)/rowbayes demo --out demo_out
 
 test: setup
 	$(BIN)/ruff check .

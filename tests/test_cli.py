@@ -156,28 +156,17 @@ def test_help_for_every_subcommand(capsys):
         assert f"usage: rowbayes {cmd}" in capsys.readouterr().out
 
 
-def test_demo_runs_end_to_end(tmp_path, capsys):
-    """Every step of the demo and every file it writes, with its tiny settings (a short
-    session, a short fit): the same code as the full demo."""
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--quick"]) == 0
-    written = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
-    pngs = {p for p in written if p.endswith(".png")}
-    assert written - pngs == {
-        "steady_state_summary.csv",
-        "synthetic_session_mock_real.csv",
-        "features.csv",
-        "demo_cohort_features.csv",
-        "demo_cohort_posterior.nc",
-    }
-    for preset in ("seed", "8plus"):
-        assert len([p for p in pngs if p.startswith(f"figures/{preset}/")]) == 8, preset
-    assert len(pngs) == 16
-    feats = pd.read_csv(out / "features.csv")
-    assert set(feats.session_id) == {"synthetic_session_A01", "quiske_per_stroke_new"}
-    summary = pd.read_csv(out / "steady_state_summary.csv")
-    assert list(summary.preset) == ["seed", "8+"]
-    assert main(["demo", "--out", str(out)]) == 2  # not empty: needs --force
+def test_demo_never_writes_into_a_folder_that_holds_no_demo_run(tmp_path, capsys):
+    """Every step of the demo runs in tests/test_demo_wheel.py, from an installed wheel."""
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("precious")
+    assert main(["demo", "--out", str(out), "--quick"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(out) in err and "holds no demo run" in err and "--force" in err
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    assert (out / "notes.txt").read_text() == "precious"
 
 
 def test_compilation_cache_folder_from_the_environment(monkeypatch, tmp_path):
