@@ -261,7 +261,7 @@ def _cmd_demo(args) -> int:
 
     out = _output_folder(args.out)
     settings = {"quick": args.quick, "rowbayes": importlib.metadata.version("rowbayes")}
-    done = _demo_done(out, settings, args.force)
+    done, skipped = _demo_done(out, settings, args.force)
     steps = _demo_steps()
     written = [f for _, outputs, _ in steps.values() for f in outputs]
     # the folder is new, an earlier demo's or given with --force: the demo's files in it may be
@@ -269,20 +269,28 @@ def _cmd_demo(args) -> int:
     folders = ("figures", *_DEMO_FIGURES, _DEMO_STUDY)
     _check_outputs_in(out, [_DEMO_MANIFEST, *written], True, folders)
     out.mkdir(parents=True, exist_ok=True)
-    record = {"settings": settings, "done": done}
+    record = {"settings": settings, "done": done, "skipped": skipped}
     redone: set[str] = set()
     # the sample data and model configs ship inside the package: found wherever it is installed
     with as_file(files("rowbayes") / "_data") as data:
         for i, (name, (step, outputs, needs)) in enumerate(steps.items(), 1):
             head = f"[demo {i}/{len(steps)}] {name}"
             if name in done and not redone.intersection(needs):
-                print(f"{head}: reused ({len(done[name])} files of an earlier run, unchanged)")
+                why = record["skipped"].get(name)
+                was = f"skipped before: {why}" if why else f"{len(done[name])} files, unchanged"
+                print(f"{head}: reused ({was})")
                 continue
             print(f"\n{head}")
             record["done"].pop(name, None)  # until it has finished again
+            record["skipped"].pop(name, None)
             _write_demo_record(out, record)
+            for f in outputs:  # an earlier run's, which a later step must not take for this one's
+                (out / f).unlink(missing_ok=True)
             t0 = time.perf_counter()
-            step(out, data, args.quick)
+            skipped = step(out, data, args.quick)
+            if skipped:
+                record["skipped"][name] = skipped
+                print(f"{head}: skipped: {skipped}")
             record["done"][name] = {f: _digest(out / f) for f in outputs if (out / f).is_file()}
             _write_demo_record(out, record)
             redone.add(name)
@@ -295,17 +303,17 @@ def _demo_done(out: Path, settings: dict, force: bool) -> dict:
     """The steps of an earlier demo run in ``out`` with these settings whose files are all as
     it wrote them (by sha256): what a rerun reuses. A folder that is not empty and holds no
     demo run, or one with other settings, is refused without ``force``; ``force`` reuses
-    nothing."""
+    nothing. Also returns why the reused steps that were skipped were skipped."""
     import json
 
     if not out.is_dir() or not any(out.iterdir()):
-        return {}
+        return {}, {}
     try:
         record = json.loads((out / _DEMO_MANIFEST).read_text())
     except (OSError, ValueError):
         record = None
     if force:
-        return {}
+        return {}, {}
     if not isinstance(record, dict) or not isinstance(record.get("done"), dict):
         raise InputError(
             "demo output folder is not empty and holds no demo run",
@@ -318,12 +326,14 @@ def _demo_done(out: Path, settings: dict, force: bool) -> dict:
             path=out,
             fix="pass --force to redo it, or choose another --out",
         )
-    return {
+    done = {
         name: files
         for name, files in record["done"].items()
         if isinstance(files, dict)
         and all((out / f).is_file() and _digest(out / f) == d for f, d in files.items())
     }
+    skipped = record.get("skipped") if isinstance(record.get("skipped"), dict) else {}
+    return done, {k: v for k, v in skipped.items() if k in done}
 
 
 def _write_demo_record(out: Path, record: dict) -> None:
@@ -335,14 +345,22 @@ def _write_demo_record(out: Path, record: dict) -> None:
     atomic_write(out / _DEMO_MANIFEST, lambda p: p.write_text(text), force=True)
 
 
-def _demo_command(argv: list[str]) -> None:
+def _demo_command(argv: list[str], refusable: bool = False) -> str | None:
     """A step of the demo as the command a user would type, with that command's defaults,
-    checks and output; the line is printed so that it can be typed again."""
+    checks and output; the line is printed so that it can be typed again. With
+    ``refusable``, the command's refusal of its input is returned (the step is skipped)
+    rather than raised: a decision the posterior does not support ends no demo."""
     import shlex
 
     print(f"$ rowbayes {shlex.join(argv)}")
     args = _parser().parse_args(argv)
-    args.func(args)
+    try:
+        args.func(args)
+    except InputError as err:
+        if not refusable:
+            raise
+        return f"`rowbayes {argv[0]}` refused: {err}"
+    return None
 
 
 def _demo_figures(out: Path, data: Path, quick: bool) -> None:
@@ -487,25 +505,24 @@ def _demo_fit(out: Path, data: Path, quick: bool) -> None:
 def _demo_rank(out: Path, data: Path, quick: bool) -> None:
     """rank on the rank command's default metric (seconds lost per 2000 m)."""
     posterior = str(out / "demo_cohort_posterior.nc")
-    _demo_command(["rank", posterior, "--out", str(out / "ranks.csv"), "--force"])
+    return _demo_command(["rank", posterior, "--out", str(out / "ranks.csv"), "--force"], True)
 
 
-def _demo_lineup(out: Path, data: Path, quick: bool) -> None:
+def _demo_lineup(out: Path, data: Path, quick: bool) -> str | None:
     """lineup in the largest sculling boat the cohort fills (the demo has no sides table,
-    which a sweep boat needs to be real), or a line saying why there is none."""
+    which a sweep boat needs to be real), or why there is none."""
     from .sim import BOATS
 
     posterior = out / "demo_cohort_posterior.nc"
     n = _load_posterior(str(posterior))["posterior"].sizes["athlete"]
     boats = [b for b, v in BOATS.items() if not v["sweep"] and v["seats"] <= n]
     if not boats:
-        (out / "lineups.csv").unlink(missing_ok=True)  # an earlier run's is not this cohort's
-        print(f"skipped: no sculling boat has at most {n} seats")
-        return
+        return f"no sculling boat has at most {n} seats"
     boat = max(boats, key=lambda b: BOATS[b]["seats"])
     print(f"{boat}: the largest sculling boat {n} athletes fill")
-    _demo_command(
-        ["lineup", str(posterior), "--boat", boat, "--out", str(out / "lineups.csv"), "--force"]
+    lineups = str(out / "lineups.csv")
+    return _demo_command(
+        ["lineup", str(posterior), "--boat", boat, "--out", lineups, "--force"], True
     )
 
 
@@ -530,7 +547,10 @@ def _demo_identifiability(out: Path, data: Path, quick: bool) -> None:
 
 
 def _demo_report(out: Path, data: Path, quick: bool) -> None:
-    argv = ["report", str(out / "demo_cohort_posterior.nc"), "--ranks", str(out / "ranks.csv")]
+    """report of the posterior with the decisions made (a skipped one: the report says why)."""
+    argv = ["report", str(out / "demo_cohort_posterior.nc")]
+    if (out / "ranks.csv").is_file():
+        argv += ["--ranks", str(out / "ranks.csv")]
     if (out / "lineups.csv").is_file():
         argv += ["--lineups", str(out / "lineups.csv")]
     argv += ["--features", str(out / "demo_cohort_features.csv")]

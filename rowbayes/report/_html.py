@@ -554,7 +554,11 @@ def _ranks(tree, ranks, athletes, verdicts, sources) -> dict:
     from ..decide import Ranking, rank_table, rankability_reading
 
     if ranks is None:
-        result = rank_table(tree, source=sources.get("posterior"))
+        try:
+            result = rank_table(tree, source=sources.get("posterior"))
+        except InputError as err:  # a posterior rank refuses: the report says why, not fails
+            line = f"Not ranked: {err}"
+            return {"html": _section("ranks", _para(line)), "glance": [line]}
         ranking, table = result.ranking, result.table
         m = result.metric
         where = (
