@@ -424,3 +424,22 @@ def test_decode_image_rejects_what_is_not_an_image():
         _decode_image("data:image/png;base64," + base64.b64encode(b"\x89PNG\r\n junk").decode())
     with pytest.raises(AssertionError):
         _decode_image("https://example.com/x.png")
+
+
+def test_a_posterior_rank_refuses_is_reported_as_not_ranked(files, tmp_path, capsys):
+    """Draws without a steady stroke (a chain wandered far into alpha's prior tail) make
+    `rowbayes rank` refuse the posterior; the report is still written and says why."""
+    from rowbayes.infer import load_datatree, save_datatree
+
+    tree = load_datatree(files["post"])
+    post = tree["posterior"].to_dataset()
+    alpha = post["alpha"].values.copy()
+    alpha[0, :5, 0] = 1500.0
+    tree["posterior"] = post.assign(alpha=(post["alpha"].dims, alpha))
+    wandered = save_datatree(tree, tmp_path / "wandered.nc")
+    assert main(["rank", str(wandered), "--out", str(tmp_path / "ranks.csv")]) == 2
+    refusal = capsys.readouterr().err.strip().removeprefix("rowbayes: error: ")
+    assert "no valid steady stroke" in refusal
+    out = tmp_path / "report.html"
+    assert main(["report", str(wandered), "--out", str(out)]) == 0
+    assert f"Not ranked: {refusal}" in unescape(out.read_text(encoding="utf-8"))
