@@ -90,14 +90,15 @@ def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool | None:
     Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
     Kleshnev's rhythm). Read backwards, a session shows a longer drive (about 1 - d for a
     drive fraction d, or the catch put at the drive's peak) and finishes that are missing or
-    scatter. So the other reading is taken where it finds the finish in over 20 % more of the
-    strokes, or in as many (within 10 %) with a drive shorter by over 0.05 of the stroke.
+    scatter. So the other reading is taken where its drive fraction is a slow stroke's (0.25 to
+    0.5) and it finds the finish in over 20 % more of the strokes, or in as many (within 10 %)
+    with a drive shorter by over 0.05 of the stroke.
     """
     df, found, rate = _drive_timing(first)
     if not rate < _TIMING_RATE_SPM:
         return None
     df_o, found_o, _ = _drive_timing(other)
-    if not df_o > _TIMING_LEAST:
+    if not _TIMING_LEAST < df_o < 0.5:
         return False
     return bool(
         found_o > found + 0.2
@@ -105,7 +106,7 @@ def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool | None:
     )
 
 
-_TIMING_RATE_SPM, _TIMING_MARGIN, _TIMING_LEAST = 30.0, 0.05, 0.2
+_TIMING_RATE_SPM, _TIMING_MARGIN, _TIMING_LEAST = 30.0, 0.05, 0.25
 #: A first reading below 30 spm with a drive under this share of the stroke [-] and a finish in
 #: over 90 % of its strokes is not read the other way.
 _TIMING_CLEAN = 0.4

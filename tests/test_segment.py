@@ -303,12 +303,16 @@ def test_segment_covariates_and_grid():
     np.testing.assert_allclose(lin.curves[..., 0], tq, atol=5e-4)
 
 
-@pytest.mark.parametrize(("name", "rate", "drive"), [("8+", 36.0, 0.52), ("1x", 30.0, 0.52)])
-def test_catch_after_a_gentle_recovery(name, rate, drive):
+@pytest.mark.parametrize(
+    ("name", "rate", "drive"), [("8+", 36.0, 0.52), ("1x", 30.0, 0.52), ("8+", 36.0, 0.56)]
+)
+def test_catch_and_finish_around_a_gentle_recovery(name, rate, drive):
     """A quintic recovery (blend 1) slows the crew before the catch, so the hull's deepest
     deceleration comes ~0.1 period before the simulator's catch (its slide-acceleration step
     at t = k T). Timed on the dip's corner the catch read ~100 ms early and the drive fraction
-    +9 to +11 %; the step is the catch."""
+    +9 to +11 %; the step is the catch. Its finish is a step down followed by a fast rise,
+    whose wide-fit lobe (the other sign, ~0.04 period later) was read as the finish, +63 ms at
+    a drive fraction of 0.56; the mean stroke's step sets the sign."""
     p = replace(preset(name), stroke_rate_spm=rate, drive_fraction=drive, recovery_blend=1.0)
     imu = synthetic_session(jax.random.key(9), p, 60.0, SEED_MOCK_REAL, fs=FS)
     hs, ss = _run(imu)

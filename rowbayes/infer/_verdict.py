@@ -66,12 +66,12 @@ ERROR_BUDGET = {
 }
 
 #: What the pipeline reads differently from the simulator's own strokes, where it exceeds the
-#: budget above: the drive fraction from the acceleration's finish on the 8+ and 1x presets
-#: (rms 10.5 % and 11 % over drive fractions 0.44-0.60 and recovery blends 0-1, mean +7 %;
-#: docs/error_budget.md#the-pipelines-drive-fraction). Replaces ERROR_BUDGET's entries.
+#: budget above: the drive fraction on the 8+ preset (rms 3.6 % over drive fractions 0.44-0.60
+#: and recovery blends 0-1 at 38 spm, mean +0.3 %, up to +11 % at a blend of 0.5; the 1x's
+#: 2.3 % and the seed's 1.3 % are inside it: docs/error_budget.md#the-pipelines-drive-fraction).
+#: Replaces ERROR_BUDGET's entries.
 PRESET_BUDGET = {
-    "8+": {"drive_fraction": (0.08, 0.07)},
-    "1x": {"drive_fraction": (0.09, 0.07)},
+    "8+": {"drive_fraction": (0.04, 0.015)},
 }
 
 

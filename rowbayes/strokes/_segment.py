@@ -471,9 +471,12 @@ def detect_finishes(
     their extrapolations is computed; smooth curvature moves both lines alike and cancels, a
     step does not (module docstring: the finish).
 
-    1. Each stroke's largest ``|J|`` in ``search``; the session's finish jump has one sign
-       (the median sign of these), and their running median over 11 strokes is the reference
-       drive fraction.
+    1. The session's finish jump has one sign. Where the mean stroke has a step in
+       ``search`` (:func:`_mean_stroke_step`), its sign and place are the sign and the
+       reference drive fraction; else the sign is the median sign of each stroke's largest
+       ``|J|`` in ``search``, and their running median over 11 strokes is the reference. (A
+       step followed by a fast rise, the simulator's finish before a gentle recovery, has a
+       larger lobe of the other sign ~0.04 period later in these wide fits.)
     2. Each stroke's largest signed jump within ±0.08 of its reference.
     3. The finish is *found* when the stroke's largest ``|J|`` stands out of its search window
        (≥ ``min_contrast`` × its median ``|J|``: a smooth stroke gives ~1.3, a jump 3–10), its
@@ -543,8 +546,12 @@ def detect_finishes(
         return (t_break - c[:-1]) / T, J[rows, j], a1 / np.maximum(typical, 1e-300)
 
     frac, jump, contrast = scan(np.full(T.size, search[0]), np.full(T.size, search[1]), None)
-    sign = 1.0 if np.median(jump) >= 0 else -1.0
-    ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
+    step = _mean_stroke_step(t[0], x, c, fs, search)
+    if step is None:
+        sign = 1.0 if np.median(jump) >= 0 else -1.0
+        ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
+    else:
+        ref, sign = np.full(T.size, step[0]), step[1]
     frac, jump, _ = scan(np.clip(ref - 0.08, *search), np.clip(ref + 0.08, *search), sign)
     ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
     size = sign * jump
@@ -557,6 +564,31 @@ def detect_finishes(
     # Strokes without a finish get the running median of the found ones (or the default).
     fill = _running_median(frac, found, default_fraction)
     return c[:-1] + np.where(found, frac, fill) * T, found
+
+
+def _mean_stroke_step(t0: float, x: np.ndarray, c: np.ndarray, fs: float, search):
+    """(drive fraction [-], sign) of a step in the session's mean stroke (the acceleration
+    averaged at equal phases of its strokes) in ``search``, or None where it has none.
+
+    A step, not a kink or a bend (:func:`_step_near`, fits of 40 and 60 ms), of at least a
+    tenth of the mean stroke's range there. Strokes whose finish moves between them smear it,
+    and then there is none.
+    """
+    T = np.diff(c)
+    if T.size < 3:
+        return None
+    L = int(round((search[1] - search[0]) * float(np.median(T)) * fs)) + 1
+    phase = np.linspace(search[0], search[1], L)
+    mean = _at_times(x[None], t0, fs, c[:-1, None] + phase * T[:, None])[0].mean(axis=0)
+    w = max(3, int(round(0.04 * fs)))
+    if L < 6 * w:
+        return None
+    least = 0.1 * (mean.max() - mean.min())
+    pos = _step_near(mean[None], np.array([2 * w]), np.array([L - 2 * w]), w, np.array([least]))[0]
+    if not np.isfinite(pos):
+        return None
+    jump = correlate1d(mean, _jump_kernel(w), mode="nearest")[int(round(pos + 0.5))]
+    return float(np.interp(pos, np.arange(L), phase)), 1.0 if jump >= 0 else -1.0
 
 
 def _running_median(frac: np.ndarray, found: np.ndarray, default: float) -> np.ndarray:
