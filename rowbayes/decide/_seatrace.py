@@ -23,6 +23,8 @@ __all__ = [
     "SeatraceFit",
     "SeatraceResult",
     "seatrace_data",
+    "crew_matrix",
+    "effect_seconds",
     "seatrace_model",
     "fit_seatrace",
     "one_swap",
@@ -46,6 +48,16 @@ def _index(values) -> tuple[np.ndarray, tuple[str, ...]]:
     return np.array([lookup[str(v)] for v in values], dtype=np.int32), names
 
 
+def crew_matrix(crews, athletes) -> np.ndarray:
+    """[boat, athlete]: 1/N for the N athletes of each boat's crew, so ``crew @ a`` is the mean
+    of the crew's athlete effects (the model's crew term)."""
+    seat = {a: i for i, a in enumerate(athletes)}
+    crew = np.zeros((len(crews), len(athletes)))
+    for r, members in enumerate(crews):
+        crew[r, [seat[a] for a in members]] = 1.0 / len(members)
+    return crew
+
+
 def seatrace_data(pieces) -> tuple[dict, tuple[int, int, int, int]]:
     """The model's arrays for a :class:`~rowbayes.io.Pieces`, and its static sizes
     (pieces, shells, lanes, athletes); lanes is 0 without a ``lane`` column.
@@ -60,10 +72,7 @@ def seatrace_data(pieces) -> tuple[dict, tuple[int, int, int, int]]:
         lane, names = _index(pieces.lane)
         lanes = len(names)
         data["lane"] = lane
-    seat = {a: i for i, a in enumerate(pieces.athletes)}
-    crew = np.zeros((pieces.rows, len(pieces.athletes)))
-    for r, members in enumerate(pieces.crews):
-        crew[r, [seat[a] for a in members]] = 1.0 / len(members)
+    crew = crew_matrix(pieces.crews, pieces.athletes)
     y = np.log(pieces.speed)
     data.update(piece=piece, shell=shell, crew=crew, mu=np.asarray(y.mean()))
     sizes = (len(pieces.pieces), len(shells), lanes, len(pieces.athletes))
@@ -138,6 +147,9 @@ class SeatraceFit:
     mean_speed : the mean of the boats' speeds [m/s]; time_2k : 2000 m at it [s].
     tau, sigma : draws [chain, draw] of the athletes' spread and the noise sd [log-speed].
     rhat_max, ess_min, divergences : over a, τ, σ and the conditions.
+    shells, lanes : the shell and lane names, the order of ``shell`` and ``lane``.
+    shell, lane : draws [chain, draw, shell] and [chain, draw, lane] [log-speed, sum-to-zero];
+        None where the model has no such effect (one shell, or fewer than two lanes).
     """
 
     athletes: tuple[str, ...]
@@ -151,6 +163,10 @@ class SeatraceFit:
     rhat_max: float
     ess_min: float
     divergences: int
+    shells: tuple[str, ...] = ()
+    shell: np.ndarray | None = None
+    lanes: tuple[str, ...] = ()
+    lane: np.ndarray | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -195,10 +211,12 @@ def fit_seatrace(
     # a sum-to-zero vector of two athletes moves as one: every element's ESS is finite
     ess = float(np.nanmin(effective_sample_size(flat)))
     div = int(np.asarray(mcmc.get_extra_fields()["diverging"]).sum())
+    _, shells = _index(pieces.boat)
+    lanes = _index(pieces.lane)[1] if pieces.lane is not None else ()
     return SeatraceFit(
         athletes=pieces.athletes,
         athlete=a,
-        effect_s=time_2k * np.expm1(-a / n),
+        effect_s=effect_seconds(a, time_2k, n),
         crew_size=n,
         mean_speed=mean_speed,
         time_2k=time_2k,
@@ -207,7 +225,18 @@ def fit_seatrace(
         rhat_max=rhat,
         ess_min=ess,
         divergences=div,
+        shells=shells,
+        shell=s.get("shell"),
+        lanes=lanes,
+        lane=s.get("lane"),
     )
+
+
+def effect_seconds(a, time_2k: float, crew_size: int):
+    """An athlete effect a [log-speed] as seconds per 2000 m: T (exp(−a / N) − 1), the time
+    change of an N-seat crew at T = 2000 m / mean speed [s] when this athlete replaces an
+    average one (negative = faster)."""
+    return time_2k * np.expm1(-np.asarray(a) / crew_size)
 
 
 def _per_2k(pieces) -> np.ndarray:
