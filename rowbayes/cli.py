@@ -739,23 +739,37 @@ _SEATRACE_GROUPS = {"all": "ranks", "port": "ranks_port", "starboard": "ranks_st
 
 def _cmd_seatrace(args) -> int:
     from ._atomic import write_table
-    from .decide import format_seatrace, seatrace_table
+    from .decide import contention_ids, format_seatrace, seatrace_table
     from .io import read_pieces
     from .report import RANK_FIGURES
 
+    if args.contention is not None and args.plan is None:
+        raise InputError("--contention names the athletes of a plan", fix="add --plan K")
     out = _output_folder(args.out)
     groups = ("port", "starboard") if args.sides else ("all",)
     figures = [_SEATRACE_GROUPS[g] + suffix for g in groups for suffix, _ in RANK_FIGURES.values()]
-    _check_outputs_in(out, [*_SEATRACE_FILES, *figures], args.force)
+    files = [*_SEATRACE_FILES, *(["plan.csv"] if args.plan else [])]
+    _check_outputs_in(out, [*files, *figures], args.force)
     inputs = [args.pieces, *([args.sides] if args.sides else [])]
-    for name in (*_SEATRACE_FILES, *figures):
+    for name in (*files, *figures):
         _distinct_inputs(inputs, out / name)
     sides = _read_sides(args.sides) if args.sides else None
     pieces = read_pieces(args.pieces, squad=sides, squad_source=args.sides)
+    contention = None
+    if args.contention is not None:  # before the fit: an unknown id fails in a second
+        contention = contention_ids(pieces.athletes, args.contention.split(","))
+    top = args.top
+    if top is None:
+        # a plan selects the crew: k = its seats (per side with --sides); the table's p_top
+        # then shows the same k
+        import numpy as np
+
+        seats = int(np.bincount(pieces.crew_size).argmax())
+        top = (seats // 2 if sides else seats) if args.plan else 3
     result = seatrace_table(
         pieces,
         sides,
-        top_k=args.top,
+        top_k=top,
         seed=args.seed,
         chains=args.chains,
         draws=args.draws,
@@ -769,6 +783,21 @@ def _cmd_seatrace(args) -> int:
         "classic.csv": result.classic,
         "oneswap.csv": result.swaps,
     }
+    plan = None
+    if args.plan:
+        from .decide import plan_seatrace
+
+        plan = plan_seatrace(
+            result.fit,
+            pieces,
+            sides,
+            top_k=top,
+            pieces_ahead=args.plan,
+            contention=contention,
+            replicates=args.plan_replicates,
+            seed=args.seed,
+        )
+        tables["plan.csv"] = plan.table
     for name, table in tables.items():
         write_table(table, out / name, force=args.force)
     from .report import rank_figures
@@ -778,6 +807,10 @@ def _cmd_seatrace(args) -> int:
         label = "effect [s per 2000 m; negative = faster]"
         written += rank_figures(ranking, out / _SEATRACE_GROUPS[group], label)
     print(format_seatrace(result))
+    if plan is not None:
+        from .decide import format_plan
+
+        print(format_plan(plan))
     print(f"wrote {len(written)} files to {out}/ ({pieces.rows} boat-pieces)", file=sys.stderr)
     return 0
 
@@ -1313,7 +1346,9 @@ def _add_seatrace(sub) -> None:
         "athlete's effect in seconds per 2000 m, 1 = fastest; per side with --sides), "
         "effects.csv, pairwise.csv (P(athlete faster than other)), classic.csv (the two-swaps "
         "matrix method beside the posterior), oneswap.csv (the one-swap margins) and the rank "
-        "figures. The joint model with an IMU posterior and the swap planner are not built.",
+        "figures; with --plan K, plan.csv: the next K pieces (one swap each) that most raise "
+        "P(correct top-k selection), by preposterior simulation with a Gaussian update of the "
+        "posterior. The joint model with an IMU posterior is not built.",
     )
     r.add_argument("pieces", metavar="PIECES", help="piece-times table (.csv or .parquet)")
     r.add_argument(
@@ -1323,7 +1358,31 @@ def _add_seatrace(sub) -> None:
         "athlete of the pieces must be listed",
     )
     r.add_argument(
-        "--top", type=_int_at_least(1), default=3, metavar="K", help="the k of P(top k) (3)"
+        "--top",
+        type=_int_at_least(1),
+        metavar="K",
+        help="the k of P(top k) and, with --plan, of the selection (3; with --plan the crew's "
+        "seats, per side with --sides)",
+    )
+    r.add_argument(
+        "--plan",
+        type=_int_at_least(1, 20),
+        metavar="K",
+        help="also plan the next K pieces, each the last lineups with one pair swapped between "
+        "two boats, to raise P(correct top-k selection): writes plan.csv",
+    )
+    r.add_argument(
+        "--contention",
+        metavar="ID,...",
+        help="with --plan: swap only these athletes (default: those with P(in the top k) "
+        "between 0.05 and 0.95)",
+    )
+    r.add_argument(
+        "--plan-replicates",
+        type=_int_at_least(100),
+        default=4000,
+        metavar="N",
+        help="preposterior replicates per candidate piece (4000)",
     )
     r.add_argument("--chains", type=_int_at_least(1), default=4)
     r.add_argument("--draws", type=_int_at_least(4), default=1000)

@@ -1,5 +1,5 @@
 """Decisions from a posterior: rank probabilities, pairwise probabilities, SUCRA, lineups,
-seat racing."""
+seat racing and its next piece."""
 
 from ._lineup import SIDES as SIDES
 from ._lineup import LineupResult as LineupResult
@@ -25,9 +25,21 @@ from ._rank import RankResult as RankResult
 from ._rank import format_ranking as format_ranking
 from ._rank import rank_table as rank_table
 from ._rank import rankability_reading as rankability_reading
+from ._seatplan import CONTENTION as CONTENTION
+from ._seatplan import Belief as Belief
+from ._seatplan import Boat as Boat
+from ._seatplan import SeatPlan as SeatPlan
+from ._seatplan import contention_ids as contention_ids
+from ._seatplan import format_plan as format_plan
+from ._seatplan import piece_rows as piece_rows
+from ._seatplan import plan_seatrace as plan_seatrace
+from ._seatplan import seatrace_belief as seatrace_belief
+from ._seatplan import update_belief as update_belief
 from ._seatrace import SEATRACE_PRIORS as SEATRACE_PRIORS
 from ._seatrace import SeatraceFit as SeatraceFit
 from ._seatrace import SeatraceResult as SeatraceResult
+from ._seatrace import crew_matrix as crew_matrix
+from ._seatrace import effect_seconds as effect_seconds
 from ._seatrace import fit_seatrace as fit_seatrace
 from ._seatrace import format_seatrace as format_seatrace
 from ._seatrace import matrix_method as matrix_method
