@@ -370,6 +370,36 @@ def measure_misspecified_fit(cfg: Config) -> str:
     )
 
 
+def measure_boat_fits(cfg: Config) -> str:
+    """Real boats end to end (issue 23): for the 8+ and the 1x, 12 athletes of the simulator's
+    own (rowbayes.study.draw_cohort) through field-corrupted hull IMU and the pipeline
+    (~30 strokes each), fitted with the shipped hull-IMU config: time, gate and coverage."""
+    from rowbayes.infer import fit_table, load_model_spec
+    from rowbayes.study import draw_cohort, simulated_cohort
+
+    quick = cfg.min_time < 1.0
+    draws, warmup = (100, 100) if quick else (500, 500)
+    out = []
+    for preset, config in (("8+", "eight_hull_imu"), ("1x", "single_hull_imu")):
+        truth = draw_cohort(preset, 12, seed=3)
+        table = simulated_cohort(preset, truth, seconds=50.0, seed=100)
+        spec = load_model_spec(REPO / "models" / f"{config}.toml")
+        jax.clear_caches()
+        t0 = time.perf_counter()
+        fit = fit_table(table, spec, chains=4, draws=draws, warmup=warmup, seed=0, progress=False)
+        took = time.perf_counter() - t0
+        g = fit.gate
+        out.append(
+            f"{preset} cohort ({config}), {fit.data.n_athletes} athletes x ~"
+            f"{fit.data.n_strokes // fit.data.n_athletes} strokes (simulate -> IMU -> analyze): "
+            f"NUTS 4 chains x {draws} draws (+{warmup} warmup) {took:.1f} s incl. compile, gate "
+            f"{'passed' if g.passed else 'FAILED'} (max R-hat {g.max_rhat:.3f}, min bulk ESS "
+            f"{g.min_ess_bulk:.0f}, divergences {g.n_divergent}); 90% intervals cover the "
+            f"truth: {_coverage_text(fit, truth)}"
+        )
+    return "\n".join(out)
+
+
 RANK_ATHLETES = 36
 RANK_CHAINS, RANK_DRAWS = 4, 1000  # 4,000 posterior draws
 RANK_TARGET_S = 5.0  # [s] wall time including compilation
@@ -578,6 +608,7 @@ MEASURES: list[Measure] = [
     Measure("pipeline", measure_pipeline),
     Measure("cohort_fit", measure_cohort_fit),
     Measure("misspecified_fit", measure_misspecified_fit),
+    Measure("boat_fits", measure_boat_fits),
     Measure("rank", measure_rank),
     Measure("lineup", measure_lineup),
     Measure("design_sbc", measure_design_sbc),

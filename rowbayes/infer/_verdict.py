@@ -65,13 +65,26 @@ ERROR_BUDGET = {
     "stroke_power": (0.06, 0.08),
 }
 
-#: What the pipeline reads differently from the simulator's own strokes, where it exceeds the
-#: budget above: the drive fraction on the 8+ preset (rms 3.6 % over drive fractions 0.44-0.60
-#: and recovery blends 0-1 at 38 spm, mean +0.3 %, up to +11 % at a blend of 0.5; the 1x's
-#: 2.3 % and the seed's 1.3 % are inside it: docs/error_budget.md#the-pipelines-drive-fraction).
+#: Where a preset's strokes move further than the budget above (docs/error_budget.md), added
+#: in quadrature to it:
+#: - the drive fraction on the 8+ (rms 3.6 % over drive fractions 0.44-0.60 and recovery blends
+#:   0-1 at 38 spm, mean +0.3 %: #the-pipelines-drive-fraction; the 1x's 2.3 % and the seed's
+#:   1.3 % are inside the budget);
+#: - the recovery pitch channels under sensor noise of the seed's mock-real level, which an
+#:   eight's and a single's small pitch does not drown: pitch-rate RMS +6.7 % (sd 3.0 % over 8
+#:   athletes) on the 8+ and +3.7 % (1.9 %) on the 1x, pitch RMS +2.0 % (3.2 %) and +0.3 %
+#:   (1.6 %); the seed preset's 8 deg pitch < 0.1 % (#sensor-noise-on-small-pitch).
 #: Replaces ERROR_BUDGET's entries.
 PRESET_BUDGET = {
-    "8+": {"drive_fraction": (0.04, 0.015)},
+    "8+": {
+        "drive_fraction": (0.04, 0.015),
+        "recovery_pitch_rate_rms": (0.035, 0.067),
+        "recovery_pitch_rms": (0.033, 0.021),
+    },
+    "1x": {
+        "recovery_pitch_rate_rms": (0.026, 0.038),
+        "recovery_pitch_rms": (0.018, 0.006),
+    },
 }
 
 

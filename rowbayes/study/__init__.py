@@ -3,6 +3,8 @@ protocol design, error budget, coverage on cohorts with known truth."""
 
 from ._budget import NUISANCES as NUISANCES
 from ._budget import simulator_budget as simulator_budget
+from ._cohort import draw_cohort as draw_cohort
+from ._cohort import simulated_cohort as simulated_cohort
 from ._coverage import FLAGGED as FLAGGED
 from ._coverage import truth_coverage as truth_coverage
 from ._executor import BACKENDS as BACKENDS

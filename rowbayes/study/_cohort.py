@@ -1,0 +1,95 @@
+"""Cohorts of the simulator's own with known truth, through the pipeline a user runs:
+simulate → field-corrupted hull IMU → ``rowbayes analyze``'s pipeline → features table.
+
+The configs' model is right for them up to the pipeline and the sensor's noise, so a fit that
+does not cover their truth is not calibrated even where the model holds (the misspecified
+cohorts of ``tests/misspecified.py`` test the rest).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..sim import SEED_MOCK_REAL, Corruption
+
+__all__ = ["draw_cohort", "simulated_cohort"]
+
+#: Per-athlete parameters drawn by :func:`draw_cohort` (the truth table's columns).
+COHORT_PARAMETERS = (
+    "alpha",
+    "beta",
+    "recovery_blend",
+    "drive_fraction",
+    "thrust_scale",
+    "stroke_rate_spm",
+)
+
+
+def draw_cohort(preset_name: str, n: int, seed: int = 0) -> pd.DataFrame:
+    """Truth of ``n`` athletes about a preset: α and β log-normal about the preset's (sd 0.5
+    in log), recovery blend U(0.05, 0.95), drive fraction the preset's + N(0, 0.03) within
+    0.40–0.60, thrust scale 1 + N(0, 0.05), stroke rate the preset's + N(0, 1) spm.
+    Indexed by athlete id (``B01`` …)."""
+    from ..sim import preset
+
+    base = preset(preset_name)
+    rng = np.random.default_rng(seed)
+    return pd.DataFrame(
+        {
+            "alpha": np.exp(rng.normal(np.log(base.alpha), 0.5, n)),
+            "beta": np.exp(rng.normal(np.log(base.beta), 0.5, n)),
+            "recovery_blend": rng.uniform(0.05, 0.95, n),
+            "drive_fraction": np.clip(base.drive_fraction + rng.normal(0.0, 0.03, n), 0.4, 0.6),
+            "thrust_scale": 1.0 + 0.05 * rng.standard_normal(n),
+            "stroke_rate_spm": base.stroke_rate_spm + rng.normal(0.0, 1.0, n),
+        },
+        index=pd.Index([f"B{k + 1:02d}" for k in range(n)], name="athlete_id"),
+    )
+
+
+def simulated_cohort(
+    preset_name: str,
+    truth: pd.DataFrame,
+    *,
+    seconds: float = 50.0,
+    transient: float = 20.0,
+    corruption: Corruption | None = SEED_MOCK_REAL,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """Features table of one simulated session per athlete of ``truth`` (:func:`draw_cohort`).
+
+    Each session: the multibody simulator from rest with the athlete's parameters (blend
+    recovery), ``transient + seconds`` [s] of hull IMU with ``corruption`` (default the seed's
+    mock-real noise, None for a clean stream; PRNG key ``seed + k`` for athlete k), written
+    as the IMU CSV a logger gives and read by :func:`rowbayes.pipeline.analyze_file`; the
+    strokes of the first ``transient`` seconds are dropped.
+    """
+    import jax
+
+    from ..pipeline import analyze_file
+    from ..sim import preset, replace, synthetic_session
+
+    base = preset(preset_name)
+    frames = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (athlete, a) in enumerate(truth.iterrows()):
+            p = replace(
+                base,
+                alpha=float(a.alpha),
+                beta=float(a.beta),
+                recovery_blend=float(a.recovery_blend),
+                drive_fraction=float(a.drive_fraction),
+                F_peak=float(base.F_peak * a.thrust_scale),
+                stroke_rate_spm=float(a.stroke_rate_spm),
+                recovery_shape="blend",
+            )
+            imu = synthetic_session(jax.random.key(seed + k), p, transient + seconds, corruption)
+            path = Path(tmp) / f"{athlete}_session.csv"
+            pd.DataFrame(imu).to_csv(path, index=False)
+            df, _ = analyze_file(path)
+            frames.append(df[df.t_start >= transient])
+    return pd.concat(frames, ignore_index=True)

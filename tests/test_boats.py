@@ -1,0 +1,37 @@
+"""Real boats end to end: simulate -> field-corrupted hull IMU -> analyze -> fit with a shipped
+config, on a cohort of the simulator's own with known truth (rowbayes.study.simulated_cohort).
+
+The fit must cover the truth of what its verdict calls measured inside the 99 % binomial range
+over the athletes, cover at least the range's lower end for what it flags, and flag α and β,
+which hull IMU cannot tell (docs/error_budget.md#which-sensors-identify-what).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rowbayes.infer import fit_table, load_model_spec
+from rowbayes.study import FLAGGED, draw_cohort, simulated_cohort, truth_coverage
+
+ROOT = Path(__file__).resolve().parents[1]
+
+ATHLETES = 8
+
+
+@pytest.mark.parametrize(("preset", "config"), [("8+", "eight_hull_imu")])
+def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config):
+    truth = draw_cohort(preset, ATHLETES, seed=3)
+    table = simulated_cohort(preset, truth, seconds=30.0, seed=100)
+    assert set(table.athlete_id) == set(truth.index)
+    spec = load_model_spec(ROOT / "models" / f"{config}.toml")
+    fit = fit_table(table, spec, chains=2, draws=300, warmup=300, seed=0, progress=False)
+    cov = truth_coverage(fit.summary, truth)
+    assert cov.ok.all(), cov.to_string()
+    rows = fit.summary[fit.summary.athlete.astype(str) != ""]
+    for name in ("alpha", "beta"):
+        assert rows[rows.parameter == name].verdict.isin(FLAGGED).all(), name
+    # the technique and timing it claims to measure, it measures for most athletes
+    for name in ("recovery_blend", "drive_fraction"):
+        assert (~rows[rows.parameter == name].verdict.isin(FLAGGED)).mean() >= 0.75, name
+    assert float(np.nanmax(fit.summary.rhat)) < 1.05
