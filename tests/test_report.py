@@ -439,7 +439,7 @@ def test_a_posterior_rank_refuses_is_reported_as_not_ranked(files, tmp_path, cap
     wandered = save_datatree(tree, tmp_path / "wandered.nc")
     assert main(["rank", str(wandered), "--out", str(tmp_path / "ranks.csv")]) == 2
     refusal = capsys.readouterr().err.strip().removeprefix("rowbayes: error: ")
-    assert "no valid steady stroke" in refusal
+    assert "no steady stroke" in refusal and "prior's far tail" in refusal
     out = tmp_path / "report.html"
     assert main(["report", str(wandered), "--out", str(out)]) == 0
     assert f"Not ranked: {refusal}" in unescape(out.read_text(encoding="utf-8"))

@@ -81,11 +81,16 @@ def rank_table(
         source=source,
     )
     if m.invalid:
+        bad = np.isnan(m.values).reshape(-1, len(m.athletes)).sum(axis=0)
+        worst = int(np.argmax(bad))
         raise InputError(
-            f"{m.invalid} of {m.values.size} athlete-draws have no valid steady stroke at "
-            f"{m.reference.get('stroke_rate_spm', 0):g} spm",
+            f"{m.invalid} of {m.values.size} athlete-draws have no steady stroke at "
+            f"{m.reference.get('stroke_rate_spm', 0):g} spm (most: {m.athletes[worst]}, "
+            f"{bad[worst]} draws): their parameters lie where the boat cannot hold that rate, "
+            "which for a parameter the data do not measure is the prior's far tail",
             path=source,
-            fix="choose another --rate",
+            fix="rank a fit that passed the diagnostics gate, or choose another --rate or "
+            "--metric",
         )
     if not np.isfinite(m.values).all():
         raise InputError(f"metric {m.name} is not finite for every athlete", path=source)
