@@ -83,36 +83,34 @@ def _drive_timing(ss: StrokeSet) -> tuple[float, float, float]:
     return df, found.sum() / max(steady.sum(), 1), 60.0 / T
 
 
-def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool | None:
-    """Whether a slow session (below 30 spm) read one way, ``first``, was read backwards,
-    judged from the segmentation the other way, ``other``; None if it is not slow.
-
-    Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
-    Kleshnev's rhythm). Read backwards, a session shows a longer drive (about 1 - d for a
-    drive fraction d, or the catch put at the drive's peak) and finishes that are missing or
-    scatter. So the other reading is taken where its drive fraction is a slow stroke's (0.25 to
-    0.5) and it finds the finish in over 20 % more of the strokes, or in as many (within 10 %)
-    with a drive shorter by over 0.05 of the stroke.
-    """
-    df, found, rate = _drive_timing(first)
-    if not rate < _TIMING_RATE_SPM:
-        return None
-    df_o, found_o, _ = _drive_timing(other)
-    if not _TIMING_LEAST < df_o < 0.5:
-        return False
-    return bool(
-        found_o > found + 0.2
-        or (found_o >= found - 0.1 and (np.isnan(df) or df_o < df - _TIMING_MARGIN))
-    )
-
-
-_TIMING_RATE_SPM, _TIMING_MARGIN, _TIMING_LEAST = 30.0, 0.05, 0.25
+# Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
+# Kleshnev's rhythm): there a session's drive timing tells its direction of travel.
+_TIMING_RATE_SPM = 30.0
 #: A first reading below 30 spm with a drive under this share of the stroke [-] and a finish in
 #: over 90 % of its strokes is not read the other way.
 _TIMING_CLEAN = 0.4
 #: Forward asymmetry (rowbayes.signal.forward_asymmetry) weaker than this is reported as an
 #: uncertain direction of travel when the drive timing does not settle it either.
 WEAK_ASYMMETRY = 0.1
+
+
+def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool:
+    """Whether a slow session (below 30 spm) read one way, ``first``, was read backwards,
+    judged from its segmentation the other way, ``other``.
+
+    Read backwards, a slow session shows a longer drive (about 1 - d for a drive fraction d,
+    or the catch put at the drive's peak) and finishes that are missing or scatter. So the
+    other reading is taken where its drive fraction is a slow stroke's (0.25 to 0.5) and it
+    finds the finish in over 20 % more of the strokes, or in as many (within 10 %) with a
+    drive shorter by over 0.05 of the stroke.
+    """
+    df, found, _ = _drive_timing(first)
+    df_o, found_o, _ = _drive_timing(other)
+    if not 0.25 < df_o < 0.5:
+        return False
+    return bool(
+        found_o > found + 0.2 or (found_o >= found - 0.1 and (np.isnan(df) or df_o < df - 0.05))
+    )
 
 
 def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forward=None):
@@ -175,14 +173,15 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
         if forward is None:
             df, found, rate = _drive_timing(ss)
             weak = abs(hs.report["mount"]["forward_asymmetry"]) < WEAK_ASYMMETRY
-            if rate < _TIMING_RATE_SPM and not (df < _TIMING_CLEAN and found > 0.9):
+            slow = rate < _TIMING_RATE_SPM
+            if slow and not (df < _TIMING_CLEAN and found > 0.9):
                 hs_o, ss_o = cut(part, -hs.R[0])
                 if _read_backwards(ss, ss_o):
                     hs, ss = hs_o, ss_o
                     report["direction_from_timing"] += 1
                 elif weak:
                     report["direction_uncertain"] += 1
-            elif weak and not rate < _TIMING_RATE_SPM:
+            elif weak and not slow:
                 report["direction_uncertain"] += 1
         report["segments"] += 1
         report["gyro_bias_calibrated"] += int(bool(hs.report.get("bias_found", False)))
