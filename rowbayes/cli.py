@@ -299,7 +299,7 @@ def _cmd_demo(args) -> int:
     return 0
 
 
-def _demo_done(out: Path, settings: dict, force: bool) -> dict:
+def _demo_done(out: Path, settings: dict, force: bool) -> tuple[dict, dict]:
     """The steps of an earlier demo run in ``out`` with these settings whose files are all as
     it wrote them (by sha256): what a rerun reuses. A folder that is not empty and holds no
     demo run, or one with other settings, is refused without ``force``; ``force`` reuses
