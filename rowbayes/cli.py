@@ -1778,6 +1778,14 @@ def _add_design(sub) -> None:
         "a minute to compile the sampler once per worker",
     )
     s.add_argument(
+        "--through-pipeline",
+        action="store_true",
+        help="simulate each replicate's sessions with the multibody simulator, the seed's "
+        "mock-real IMU corruption and `analyze`, instead of drawing features from the "
+        "likelihood: calibrates the tool a user runs (slower: a simulation and the pipeline "
+        "per athlete and rate bin per replicate)",
+    )
+    s.add_argument(
         "--workers", type=_int_at_least(1), default=2, help="processes or LocalCluster workers (2)"
     )
     s.add_argument(

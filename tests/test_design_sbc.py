@@ -224,3 +224,97 @@ def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "holds no rowbayes study" in err and "\n" not in err
     assert (mine / "notes.txt").read_text() == "keep me"
+
+
+def _pipeline_argv(out, *extra):
+    return [
+        "design",
+        "sbc",
+        "--model",
+        str(CONFIG),
+        "--table",
+        str(COHORT),
+        "--athletes",
+        "2",
+        "--strokes",
+        "5",
+        "--replicates",
+        "4",
+        "--chunk",
+        "4",
+        "--warmup",
+        "60",
+        "--draws",
+        "50",
+        "--quiet",
+        *extra,
+        "--out",
+        str(out),
+    ]
+
+
+def test_cli_through_the_pipeline_and_a_resume_in_the_other_mode_is_refused(tmp_path, capsys):
+    """The design of the tests above (so the compiled sampler is shared), each replicate's
+    sessions simulated, corrupted and analysed: the same outputs, the mode in the manifest,
+    the pipeline's losses per replicate, and no log-likelihood test quantity."""
+    out = tmp_path / "through"
+    assert main(_pipeline_argv(out, "--through-pipeline")) == 0
+    text = capsys.readouterr().out
+    assert "Through the pipeline" in text and "SEED_MOCK_REAL" in text
+    assert "Seconds per replicate" in text
+    for name in ("ranks.csv", "coverage.csv", "uniformity.csv", "replicates.csv", "summary.md"):
+        assert (out / name).is_file(), name
+    for name in ("pit_ecdf.png", "z_contraction.png"):
+        assert (out / "plots" / name).stat().st_size > 10_000, name
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["settings"]["through_pipeline"] is True
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["replicates"] == 4 and set(summary["parameters"]) == set(PARAMETERS)
+    assert set(summary["test_quantities"]) == {"seconds_lost"}
+    reps = pd.read_csv(out / "replicates.csv")
+    assert {"strokes_lost", "strokes_flagged", "cells_masked"} <= set(reps.columns)
+    assert ((reps["strokes_lost"] >= 0) & (reps["strokes_lost"] <= 10)).all()
+    assert summary["pipeline_losses"]["strokes_lost"] == reps["strokes_lost"].sum()
+    ranks = pd.read_csv(out / "ranks.csv")
+    assert ranks["pit"].between(0, 1).all() and (ranks["rank"] >= 0).all()
+
+    assert main(_pipeline_argv(out)) == 2  # the same folder, from the likelihood
+    err = capsys.readouterr().err.strip()
+    assert "holds another study" in err and "\n" not in err
+
+
+def test_a_replicate_through_the_pipeline_is_what_analyze_file_reads(spec, tmp_path):
+    """One home: a replicate's session of each design pair, written by synthetic_session
+    (one boat, not vmapped) and read by analyze_file, gives the features the study fits,
+    stroke for stroke after the start-up transient, and its mask is the fit's."""
+    import jax
+
+    from rowbayes.infer import cohort_data, outlier_cells
+    from rowbayes.pipeline import analyze_file
+    from rowbayes.sim import SEED_MOCK_REAL, synthetic_session
+    from rowbayes.study._sbc import _Prior, design_table, replicate_key
+    from rowbayes.study._through import TRANSIENT_S, PipelineReplicates, session_key
+
+    data = cohort_data(design_table(_table(), 2, 5), spec)
+    replicates = PipelineReplicates(data, spec)
+    keys = jax.vmap(lambda i: replicate_key(0, i))(np.arange(1, dtype=np.uint32))
+    sites = _Prior(data, spec)(jax.vmap(jax.random.split)(keys)[:, 0])
+    obs, mask, losses = replicates(keys, sites)
+    want = np.full(data.obs.shape, np.nan)
+    for k, rows in enumerate(replicates.rows):
+        p = replicates.params(sites, 0, k)
+        imu = synthetic_session(session_key(keys[0], k), p, replicates.seconds, SEED_MOCK_REAL)
+        path = tmp_path / f"A_{k}.csv"
+        pd.DataFrame(imu).to_csv(path, index=False)
+        df, _ = analyze_file(path)
+        df = df[df["t_start"] >= TRANSIENT_S].head(len(rows))
+        assert len(df) == len(rows)  # the design's strokes, none lost here
+        want[rows] = df[list(spec.features)].to_numpy(float)
+        # the rate the pipeline read is the pair's, at which the session was simulated
+        assert df["stroke_rate_spm"].median() == pytest.approx(data.pair_rate[k], rel=5e-3)
+    # masked: what the table lacks and what the fit's outlier test rejects, nothing else
+    out = outlier_cells(want, data.stroke_athlete, data.stroke_pair, data.pair_athlete)
+    assert (mask[0] == (np.isfinite(want) & data.mask & ~out)).all()
+    np.testing.assert_allclose(obs[0][mask[0]], want[mask[0]], rtol=1e-6)
+    assert losses["strokes_lost"][0] == 0
+    assert losses["cells_masked"][0] == int((data.mask & ~mask[0]).sum())

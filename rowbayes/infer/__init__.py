@@ -20,6 +20,7 @@ from ._model import DRIVE_FRACTION_CENTRES as DRIVE_FRACTION_CENTRES
 from ._model import CohortData as CohortData
 from ._model import cohort_data as cohort_data
 from ._model import features_at as features_at
+from ._model import outlier_cells as outlier_cells
 from ._model import params_at as params_at
 from ._model import predict_features as predict_features
 from ._model import prior_draws as prior_draws

@@ -27,6 +27,7 @@ __all__ = [
     "DRIVE_FRACTION_CENTRES",
     "CohortData",
     "cohort_data",
+    "outlier_cells",
     "rowing_model",
     "observation_model",
     "predict_features",
@@ -126,7 +127,7 @@ def cohort_data(table: pd.DataFrame, spec: ModelSpec, source: str = "features ta
     pairs, stroke_pair = np.unique(np.stack([stroke_athlete, bins], 1), axis=0, return_inverse=True)
     stroke_pair = stroke_pair.ravel()
     pair_rate = np.array([rate[stroke_pair == k].mean() for k in range(len(pairs))])
-    outlier = _outlier_cells(obs, stroke_athlete, stroke_pair, pairs[:, 0])
+    outlier = outlier_cells(obs, stroke_athlete, stroke_pair, pairs[:, 0])
     obs = np.where(outlier, np.nan, obs)
     pair_drive = _pair_drive_fraction(table, stroke_pair, len(pairs))
     mask = np.isfinite(obs)
@@ -165,7 +166,7 @@ OUTLIER_SDS = 6.0
 _MIN_BIN = 5
 
 
-def _outlier_cells(obs, stroke_athlete, stroke_pair, pair_athlete) -> np.ndarray:
+def outlier_cells(obs, stroke_athlete, stroke_pair, pair_athlete) -> np.ndarray:
     """Cells [stroke, feature] that are no stroke the simulator could row: further than
     :data:`OUTLIER_SDS` robust sds (MAD × 1.4826) from the median of the athlete's strokes in
     the same rate bin (when it has at least 5), else of all the athlete's strokes (whose

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import time
 from dataclasses import dataclass
 from dataclasses import replace as dc_replace
 from functools import partial
@@ -40,7 +41,9 @@ from ..infer import (
     rowing_model,
     to_sampling,
 )
+from ..sim import SEED_MOCK_REAL, Corruption
 from ._executor import require_float64, run_tasks
+from ._through import PipelineReplicates
 
 __all__ = [
     "SBCResult",
@@ -86,10 +89,13 @@ class _Prior:
 
 
 class _Fit:
-    """The fitting program: ``fit(keys [n], obs [n, ...], truth sites) -> (draws,
-    divergences [n], truth's log-likelihood [n])``, NumPy arrays; ``draws``: name -> [n,
-    chain, draw, ...] natural-scale values of every free parameter of ``fit_spec`` and the
-    log-likelihood of the replicate's data at each draw.
+    """The fitting program: ``fit(keys [n], obs [n, ...], truth sites, mask [n, ...] or
+    None) -> (draws, divergences [n], truth's log-likelihood [n])``, NumPy arrays; ``draws``:
+    name -> [n, chain, draw, ...] natural-scale values of every free parameter of
+    ``fit_spec`` and the log-likelihood of the replicate's data at each draw.
+
+    The mask of observed cells is an argument (the design's when None): a replicate through
+    the pipeline loses cells the design has, and still runs this one compiled program.
 
     All replicates and chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the
     chain of :func:`rowbayes.infer.nuts_chain`, its warmup pooling each replicate's chains)
@@ -125,9 +131,9 @@ class _Fit:
         start = jnp.stack(
             [ravel_pytree({k: v[c] for k, v in init.items()})[0] for c in range(chains)]
         )
-        args = (data, fit_spec)
+        self._mask = np.asarray(data.mask)
 
-        def log_likelihood(sites, y):
+        def log_likelihood(data, sites, y):
             model = substitute(partial(rowing_model, data, fit_spec), data=sites)
             total = jnp.zeros((), start.dtype)
             for site in trace(model).get_trace(obs=y).values():
@@ -138,14 +144,18 @@ class _Fit:
                     total = total + jnp.sum(lp)
             return total
 
-        def one(key, y, truth):
-            kwargs = {"obs": y}
+        def one(key, y, truth, mask):
+            # rowing_model reads the mask only through jnp.asarray: a traced one works
+            replicate = dc_replace(data, mask=mask)
+            args, kwargs = (replicate, fit_spec), {"obs": y}
 
             def values(x):
                 sites = constrain_fn(rowing_model, args, kwargs, unravel(x), True)
                 return {
                     **{k: sites[k] for k in self.free},
-                    LOG_LIKELIHOOD: log_likelihood({k: sites[k] for k in self.latent}, y),
+                    LOG_LIKELIHOOD: log_likelihood(
+                        replicate, {k: sites[k] for k in self.latent}, y
+                    ),
                 }
 
             chain = nuts_chain(
@@ -159,25 +169,33 @@ class _Fit:
             )
             keys = jax.random.split(key, chains)
             out = jax.vmap(chain, axis_name=CHAIN_AXIS)(keys, start)
-            return out["values"], out["stats"]["diverging"].sum(), log_likelihood(truth, y)
+            diverging = out["stats"]["diverging"].sum()
+            return out["values"], diverging, log_likelihood(replicate, truth, y)
 
         self._run = jax.jit(jax.vmap(one))
 
-    def __call__(self, keys, obs, truth):
+    def __call__(self, keys, obs, truth, mask=None):
         truth = {k: truth[k] for k in self.latent}
-        return jax.tree.map(np.asarray, self._run(keys, obs, truth))
+        if mask is None:
+            mask = np.broadcast_to(self._mask, np.shape(obs))
+        return jax.tree.map(np.asarray, self._run(keys, obs, truth, jnp.asarray(mask)))
 
 
-def _replicates(prior: _Prior, fit: _Fit, seed: int, indices: np.ndarray):
-    """Replicates ``indices``: (truth, draws, divergences) as NumPy arrays [replicate, ...];
-    ``truth``: every free parameter's natural value and the log-likelihood at them."""
-    keys = jax.vmap(lambda i: jax.random.split(replicate_key(seed, i)))(
-        jnp.asarray(indices, jnp.uint32)
-    )
+def _replicates(prior: _Prior, fit: _Fit, seed: int, indices: np.ndarray, pipeline=None):
+    """Replicates ``indices``: (truth, draws, divergences, losses) as NumPy arrays
+    [replicate, ...]; ``truth``: every free parameter's natural value and the log-likelihood
+    at them. With ``pipeline`` (a :class:`~rowbayes.study._through.PipelineReplicates`) the
+    data are the prior draw's sessions through the pipeline instead of the likelihood's draw,
+    and ``losses`` its per-replicate stroke losses (else empty)."""
+    replicate = jax.vmap(lambda i: replicate_key(seed, i))(jnp.asarray(indices, jnp.uint32))
+    keys = jax.vmap(jax.random.split)(replicate)
     sites = prior(keys[:, 0])
-    draws, divergences, truth_ll = fit(keys[:, 1], sites["obs"], sites)
+    obs, mask, losses = sites["obs"], None, {}
+    if pipeline is not None:
+        obs, mask, losses = pipeline(replicate, sites)
+    draws, divergences, truth_ll = fit(keys[:, 1], obs, sites, mask)
     truth = {k: np.asarray(sites[k]) for k in fit.free}
-    return {**truth, LOG_LIKELIHOOD: truth_ll}, draws, divergences
+    return {**truth, LOG_LIKELIHOOD: truth_ll}, draws, divergences, losses
 
 
 def _check_same_structure(spec: ModelSpec, fit_spec: ModelSpec) -> None:
@@ -224,11 +242,14 @@ class SBCJob:
     target_accept: float
     max_tree_depth: int
     metric: bool
+    #: Simulate each replicate through the pipeline with this corruption (None: from the
+    #: likelihood).
+    pipeline: Corruption | None = None
 
 
 #: This process's compiled programs (a worker runs many chunks of one study; a test runs
 #: several studies on one design), a few of each kind, by what they are built from.
-_CACHE: dict[str, dict] = {"data": {}, "prior": {}, "fit": {}}
+_CACHE: dict[str, dict] = {"data": {}, "prior": {}, "fit": {}, "pipeline": {}}
 _CACHED = 3
 
 
@@ -258,7 +279,7 @@ def _data_digest(data: CohortData) -> str:
     return _digest(data.athlete_ids, data.features, *blobs)
 
 
-def _programs(job: SBCJob) -> tuple[CohortData, _Prior, _Fit]:
+def _programs(job: SBCJob):
     table_key = _digest(
         pd.util.hash_pandas_object(job.table, index=False).to_numpy().tobytes(), job.fit_spec
     )
@@ -282,7 +303,14 @@ def _programs(job: SBCJob) -> tuple[CohortData, _Prior, _Fit]:
             seed=job.seed,
         ),
     )
-    return data, prior, fit
+    pipeline = None
+    if job.pipeline is not None:
+        pipeline = _cached(
+            "pipeline",
+            (data_key, repr(job.spec), job.pipeline),
+            lambda: PipelineReplicates(data, job.spec, job.pipeline),
+        )
+    return data, prior, fit, pipeline
 
 
 def sbc_chunk(job: SBCJob, index: int) -> pd.DataFrame:
@@ -291,14 +319,14 @@ def sbc_chunk(job: SBCJob, index: int) -> pd.DataFrame:
     columns). A short last chunk is padded with copies of its last replicate, so that every
     chunk runs the same compiled program; the copies are dropped."""
     require_float64()
-    data, prior, fit = _programs(job)
+    data, prior, fit, pipeline = _programs(job)
     start = index * job.chunk
     stop = min(start + job.chunk, job.replicates)
     idx = np.minimum(np.arange(start, start + job.chunk), stop - 1)
-    truth, draws, divergences = _replicates(prior, fit, job.seed, idx)
+    truth, draws, divergences, losses = _replicates(prior, fit, job.seed, idx, pipeline)
     rows = []
     for j, r in enumerate(range(start, stop)):
-        rows += _replicate_rows(
+        mine = _replicate_rows(
             job.fit_spec,
             data.athlete_ids,
             r,
@@ -307,7 +335,9 @@ def sbc_chunk(job: SBCJob, index: int) -> pd.DataFrame:
             int(divergences[j]),
             seed=job.seed,
             metric=job.metric,
+            log_likelihood=pipeline is None,
         )
+        rows += [row | {k: int(v[j]) for k, v in losses.items()} for row in mine]
     return pd.DataFrame(rows)
 
 
@@ -322,10 +352,13 @@ def _replicate_rows(
     seed: int,
     metric: bool = True,
     n_ranks: int | None = None,
+    log_likelihood: bool = True,
 ) -> list[dict]:
     """One replicate's rows, one per (quantity, athlete): each per-athlete parameter of
-    ``spec``, the log-likelihood (athlete "") and, with ``metric``, the ranking metric
-    (seconds lost per 2000 m, :func:`rowbayes.decide.simulated_metric`).
+    ``spec``, the log-likelihood (athlete "", unless not ``log_likelihood``: through the
+    pipeline the noise and offset scales have no true values to take it at) and, with
+    ``metric``, the ranking metric (seconds lost per 2000 m,
+    :func:`rowbayes.decide.simulated_metric`).
 
     Columns: ``truth`` (natural scale), ``truth_sampling``, ``mean`` and ``sd`` (posterior, on
     the sampling scale: log α, not α), ``z`` = (mean − truth) / sd, ``contraction`` = 1 −
@@ -356,6 +389,8 @@ def _replicate_rows(
     rhat = array_stats.rhat(sampled, chain_axis=1, draw_axis=2)
     ess_min = float(np.nanmin(ess)) if np.isfinite(ess).any() else float("nan")
     rhat_max = float(np.nanmax(rhat)) if np.isfinite(rhat).any() else float("nan")
+    if not log_likelihood:  # still in the ESS and R-hat above: it is a function of the draws
+        quantities.pop()
     if metric:
         for a, (tm, xm) in enumerate(_metric_values(spec, truth, draws, len(athletes))):
             quantities.append((METRIC, a, tm, tm, xm, xm, None))
@@ -467,7 +502,7 @@ def sbc(
         max_tree_depth=max_tree_depth,
         seed=seed,
     )
-    truth, post, diverging = _replicates(_Prior(data, spec), fit, seed, np.arange(replicates))
+    truth, post, diverging, _ = _replicates(_Prior(data, spec), fit, seed, np.arange(replicates))
     rows = []
     for r in range(replicates):
         rows += _replicate_rows(
@@ -576,9 +611,18 @@ def sbc_study(
     target_accept: float = 0.9,
     max_tree_depth: int = 6,
     metric: bool = True,
+    through_pipeline: bool = False,
+    corruption: Corruption = SEED_MOCK_REAL,
 ) -> str:
     """Simulation-based calibration of ``spec`` on the design of ``table``, written to
     ``folder`` (a :class:`~rowbayes.study.StudyFolder`); returns the Markdown summary.
+
+    ``through_pipeline``: each replicate's features are its prior draw's sessions simulated
+    with the multibody simulator, corrupted by ``corruption`` and read by the IMU pipeline
+    (:class:`~rowbayes.study._through.PipelineReplicates`), instead of a draw from the
+    model's likelihood; the fit is the same. The rows then carry each replicate's
+    ``strokes_lost``, ``strokes_flagged`` and ``cells_masked``, and the log-likelihood is
+    not a test quantity (the data have no true noise scale).
 
     ``replicates`` replicates, in chunks of ``chunk`` (each one vectorized NUTS, see
     :class:`_Fit`), are the units of work of the executor (``backend``: ``vmap``,
@@ -612,9 +656,20 @@ def sbc_study(
         target_accept=target_accept,
         max_tree_depth=max_tree_depth,
         metric=metric,
+        pipeline=corruption if through_pipeline else None,
     )
+    if through_pipeline:  # a config the pipeline cannot serve fails here, not in a worker
+        PipelineReplicates(
+            cohort_data(design, job.spec, source="design table"), job.spec, corruption
+        )
     n_chunks = math.ceil(replicates / job.chunk)
     tasks = {f"chunk-{k:05d}": (job, k) for k in range(n_chunks)}
+    todo = sum(
+        min(job.chunk, replicates - job.chunk * k)
+        for k in range(n_chunks)
+        if not folder.has_part(f"chunk-{k:05d}")
+    )
+    started = time.perf_counter()
     parts = run_tasks(
         sbc_chunk,
         tasks,
@@ -625,7 +680,13 @@ def sbc_study(
         progress=progress,
         desc="sbc chunks",
     )
+    seconds = (time.perf_counter() - started) / todo if todo else None
     ranks = pd.concat(list(parts.values()), ignore_index=True)
     return write_sbc_outputs(
-        ranks, folder, job.fit_spec, misspecified=fit_spec is not None and fit_spec != spec
+        ranks,
+        folder,
+        job.fit_spec,
+        misspecified=fit_spec is not None and fit_spec != spec,
+        pipeline=job.pipeline,
+        seconds_per_replicate=seconds,
     )

@@ -67,16 +67,18 @@ def uniformity_table(ranks: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+#: Per-replicate columns of a study through the pipeline (see PipelineReplicates).
+LOSSES = ("strokes_lost", "strokes_flagged", "cells_masked")
+
+
 def replicates_table(ranks: pd.DataFrame) -> pd.DataFrame:
-    """Per replicate: divergences, R-hat max, min bulk ESS and the kept draws."""
+    """Per replicate: divergences, R-hat max, min bulk ESS, the kept draws and, through the
+    pipeline, the strokes it lost and flagged and the cells masked."""
+    columns = ("divergences", "rhat_max", "ess_min", "n_ranks")
+    columns += tuple(c for c in LOSSES if c in ranks.columns)
     return (
         ranks.groupby("replicate", sort=True)
-        .agg(
-            divergences=("divergences", "first"),
-            rhat_max=("rhat_max", "first"),
-            ess_min=("ess_min", "first"),
-            n_ranks=("n_ranks", "first"),
-        )
+        .agg(**{c: (c, "first") for c in columns})
         .reset_index()
     )
 
@@ -104,7 +106,9 @@ def _summary(uniformity: pd.DataFrame, coverage: pd.DataFrame, reps: pd.DataFram
         return out
 
     names = list(uniformity["quantity"])
+    losses = {c: int(reps[c].sum()) for c in LOSSES if c in reps.columns}
     return {
+        **({"pipeline_losses": losses} if losses else {}),
         "parameters": {n: entry(n) for n in names if n not in (LOG_LIKELIHOOD, METRIC)},
         "test_quantities": {n: entry(n) for n in names if n in (LOG_LIKELIHOOD, METRIC)},
         "replicates": len(reps),
@@ -114,7 +118,14 @@ def _summary(uniformity: pd.DataFrame, coverage: pd.DataFrame, reps: pd.DataFram
     }
 
 
-def _markdown(summary: dict, spec: ModelSpec, reps: pd.DataFrame, misspecified: bool) -> str:
+def _markdown(
+    summary: dict,
+    spec: ModelSpec,
+    reps: pd.DataFrame,
+    misspecified: bool,
+    pipeline=None,
+    seconds_per_replicate: float | None = None,
+) -> str:
     lines = [
         f"# Simulation-based calibration of {spec.name}",
         "",
@@ -129,6 +140,10 @@ def _markdown(summary: dict, spec: ModelSpec, reps: pd.DataFrame, misspecified: 
         "truth's rank among its posterior draws is uniform and each central interval covers "
         "the truth at its nominal rate.",
         "",
+    ]
+    if pipeline is not None:
+        lines += [_pipeline_line(summary, reps, pipeline), ""]
+    lines += [
         "| quantity | ranks uniform? (p) | coverage 50 / 80 / 90 / 95 % "
         "| median contraction | median abs z |",
         "|---|---|---|---|---|",
@@ -176,13 +191,45 @@ def _markdown(summary: dict, spec: ModelSpec, reps: pd.DataFrame, misspecified: 
             f"`{METRIC}` is the ranking metric (seconds lost per 2000 m at the preset's rate "
             "and the draws' median thrust)."
         )
+    if seconds_per_replicate is not None:
+        lines += [
+            "",
+            f"Seconds per replicate (this run, compilation included): {seconds_per_replicate:.1f}"
+            + (" (simulation, pipeline and fit)." if pipeline is not None else "."),
+        ]
     return "\n".join(lines) + "\n"
 
 
+def _pipeline_line(summary: dict, reps: pd.DataFrame, corruption) -> str:
+    from ..sim import SEED_MOCK_REAL
+
+    name = (
+        "the seed's mock-real corruption (SEED_MOCK_REAL)"
+        if corruption == SEED_MOCK_REAL
+        else (f"the corruption {corruption}")
+    )
+    loss = summary["pipeline_losses"]
+    return (
+        "Through the pipeline: each replicate's sessions were simulated with the multibody "
+        f"simulator, corrupted with {name}, and analysed as `rowbayes analyze` reads a file; "
+        "the log-likelihood is not a test quantity (the data have no true noise scale). "
+        f"The pipeline lost {loss['strokes_lost']} of the design's strokes (most in one "
+        f"replicate: {int(reps['strokes_lost'].max())}), flagged {loss['strokes_flagged']} "
+        f"and {loss['cells_masked']} observed cells were masked (lost, missing or outliers)."
+    )
+
+
 def write_sbc_outputs(
-    ranks: pd.DataFrame, folder, spec: ModelSpec, misspecified: bool = False
+    ranks: pd.DataFrame,
+    folder,
+    spec: ModelSpec,
+    misspecified: bool = False,
+    pipeline=None,
+    seconds_per_replicate: float | None = None,
 ) -> str:
-    """Write a study's tables, plots and summaries from its rows; returns summary.md's text."""
+    """Write a study's tables, plots and summaries from its rows; returns summary.md's text.
+    ``pipeline``: the corruption of a study through the pipeline (None: from the likelihood).
+    ``seconds_per_replicate`` goes to summary.md only (summary.json holds results only)."""
     ranks = ranks.sort_values(["replicate"], kind="stable").reset_index(drop=True)
     coverage = coverage_table(ranks)
     uniformity = uniformity_table(ranks)
@@ -199,6 +246,6 @@ def write_sbc_outputs(
     folder.write_figure("plots/z_contraction.png", z_contraction_figure(ranks))
     summary = _summary(uniformity, coverage, reps)
     folder.write_json("summary.json", summary)
-    text = _markdown(summary, spec, reps, misspecified)
+    text = _markdown(summary, spec, reps, misspecified, pipeline, seconds_per_replicate)
     folder.write_text("summary.md", text)
     return text
