@@ -292,8 +292,8 @@ def test_a_replicate_through_the_pipeline_is_what_analyze_file_reads(spec, tmp_p
     from rowbayes.infer import cohort_data, outlier_cells
     from rowbayes.pipeline import analyze_file
     from rowbayes.sim import SEED_MOCK_REAL, synthetic_session
+    from rowbayes.study import TRANSIENT_S, PipelineReplicates, session_key
     from rowbayes.study._sbc import _Prior, design_table, replicate_key
-    from rowbayes.study._through import TRANSIENT_S, PipelineReplicates, session_key
 
     data = cohort_data(design_table(_table(), 2, 5), spec)
     replicates = PipelineReplicates(data, spec)

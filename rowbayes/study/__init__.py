@@ -27,3 +27,6 @@ from ._sbc import rank_uniformity as rank_uniformity
 from ._sbc import sbc as sbc
 from ._sbc import sbc_chunk as sbc_chunk
 from ._sbc import sbc_study as sbc_study
+from ._through import TRANSIENT_S as TRANSIENT_S
+from ._through import PipelineReplicates as PipelineReplicates
+from ._through import session_key as session_key
