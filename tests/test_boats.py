@@ -19,7 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 ATHLETES = 8
 
 
-@pytest.mark.parametrize(("preset", "config"), [("8+", "eight_hull_imu")])
+@pytest.mark.parametrize(
+    ("preset", "config"), [("8+", "eight_hull_imu"), ("1x", "single_hull_imu")]
+)
 def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config):
     truth = draw_cohort(preset, ATHLETES, seed=3)
     table = simulated_cohort(preset, truth, seconds=30.0, seed=100)

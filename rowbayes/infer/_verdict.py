@@ -68,8 +68,9 @@ ERROR_BUDGET = {
 #: Where a preset's strokes move further than the budget above (docs/error_budget.md), added
 #: in quadrature to it:
 #: - the drive fraction on the 8+ (rms 3.6 % over drive fractions 0.44-0.60 and recovery blends
-#:   0-1 at 38 spm, mean +0.3 %: #the-pipelines-drive-fraction; the 1x's 2.3 % and the seed's
-#:   1.3 % are inside the budget);
+#:   0-1 at 38 spm, mean +0.3 %; rms 4.8 %, mean +1.8 % on 12 athletes of draw_cohort with
+#:   field noise, read +5 to +12 % at blends 0.1-0.5 with drive fractions over 0.5:
+#:   #the-pipelines-drive-fraction; the 1x's 2.3 % and the seed's 1.3 % are inside the budget);
 #: - the recovery pitch channels under sensor noise of the seed's mock-real level, which an
 #:   eight's and a single's small pitch does not drown: pitch-rate RMS +6.7 % (sd 3.0 % over 8
 #:   athletes) on the 8+ and +3.7 % (1.9 %) on the 1x, pitch RMS +2.0 % (3.2 %) and +0.3 %
@@ -77,7 +78,7 @@ ERROR_BUDGET = {
 #: Replaces ERROR_BUDGET's entries.
 PRESET_BUDGET = {
     "8+": {
-        "drive_fraction": (0.04, 0.015),
+        "drive_fraction": (0.05, 0.02),
         "recovery_pitch_rate_rms": (0.035, 0.067),
         "recovery_pitch_rms": (0.033, 0.021),
     },
