@@ -173,9 +173,10 @@ def test_dask_cluster_gives_the_in_process_numbers(calibrated, spec, tmp_path):
                 assert (a[col] == other[col]).all(), col
 
 
-def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
-    out = tmp_path / "cli"
-    argv = [
+def _small_study(*extra):
+    """`rowbayes design sbc` arguments of a small study (2 athletes, 5 strokes, 4 replicates),
+    up to the folder that follows ``--out``."""
+    return [
         "design",
         "sbc",
         "--model",
@@ -195,8 +196,14 @@ def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
         "--draws",
         "50",
         "--quiet",
+        *extra,
         "--out",
     ]
+
+
+def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = _small_study()
     assert main([*argv, str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["replicates"] == 4 and "alpha" in summary["parameters"]
@@ -227,30 +234,7 @@ def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
 
 
 def _pipeline_argv(out, *extra):
-    return [
-        "design",
-        "sbc",
-        "--model",
-        str(CONFIG),
-        "--table",
-        str(COHORT),
-        "--athletes",
-        "2",
-        "--strokes",
-        "5",
-        "--replicates",
-        "4",
-        "--chunk",
-        "4",
-        "--warmup",
-        "60",
-        "--draws",
-        "50",
-        "--quiet",
-        *extra,
-        "--out",
-        str(out),
-    ]
+    return [*_small_study(*extra), str(out)]
 
 
 def test_cli_through_the_pipeline_and_a_resume_in_the_other_mode_is_refused(tmp_path, capsys):
