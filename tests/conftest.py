@@ -32,3 +32,30 @@ def _release_compiled_code():
     allocate memory", then "Failed to materialize symbols") on a 2-core CI machine."""
     yield
     jax.clear_caches()
+
+
+# Files that take minutes on 2 cores (longest first, measured in CI runs), so that pytest-xdist's
+# two workers (whole files each, `--dist loadfile`) finish together instead of one of them
+# running a long last file alone: the alphabetical order put test_study.py and the seat-race
+# files last.
+_LONG_FILES = (
+    "test_infer.py",
+    "test_design_sbc.py",
+    "test_cli.py",
+    "test_calibration.py",
+    "test_study.py",
+    "test_demo_wheel.py",
+    "test_boats.py",
+    "test_design.py",
+    "test_seatrace.py",
+    "test_report.py",
+    "test_rank.py",
+    "test_lineup.py",
+    "test_seatrace_plan.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The long files first; a stable sort keeps every file's tests together and in order."""
+    rank = {name: i for i, name in enumerate(_LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
