@@ -86,12 +86,24 @@ def _drive_timing(ss: StrokeSet) -> tuple[float, float, float]:
 # Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
 # Kleshnev's rhythm): there a session's drive timing tells its direction of travel.
 _TIMING_RATE_SPM = 30.0
+#: Up to this rate [spm] a reading the other way with a longer drive confirms a direction the
+#: asymmetry gives only weakly.
+_CONFIRM_RATE_SPM = 34.0
 #: A first reading below 30 spm with a drive under this share of the stroke [-] and a finish in
 #: over 90 % of its strokes is not read the other way.
 _TIMING_CLEAN = 0.4
 #: Forward asymmetry (rowbayes.signal.forward_asymmetry) weaker than this is reported as an
 #: uncertain direction of travel when the drive timing does not settle it either.
 WEAK_ASYMMETRY = 0.1
+
+
+def _confirms(first: StrokeSet, other: StrokeSet) -> bool:
+    """Whether the other direction's reading, ``other``, confirms the first reading of a
+    session up to 34 spm (drive fractions there are at most about 0.5): read that way its drive
+    is longer by over 0.05 of the stroke, with no more of its finishes found (within 10 %)."""
+    df, found, _ = _drive_timing(first)
+    df_o, found_o, _ = _drive_timing(other)
+    return bool(df_o > df + 0.05 and found_o <= found + 0.1)
 
 
 def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool:
@@ -130,8 +142,9 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
     drive over 0.4 of the stroke or finishes missing in over 10 % of its strokes is also read
     the other way, and that reading is taken where its finishes and drive say so
     (:func:`_read_backwards`; the report counts ``direction_from_timing``). A segment whose
-    direction neither settles (an asymmetry weaker than :data:`WEAK_ASYMMETRY`, and the
-    timing undecided or the rate 30 spm or more) is counted in ``direction_uncertain``.
+    direction neither settles (an asymmetry weaker than :data:`WEAK_ASYMMETRY`, and no
+    reading the other way up to 34 spm that confirms it with a longer drive:
+    :func:`_confirms`) is counted in ``direction_uncertain``.
     """
     from .signal import hull_signals
     from .strokes import segment
@@ -174,12 +187,13 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
             df, found, rate = _drive_timing(ss)
             weak = abs(hs.report["mount"]["forward_asymmetry"]) < WEAK_ASYMMETRY
             slow = rate < _TIMING_RATE_SPM
-            if slow and not (df < _TIMING_CLEAN and found > 0.9):
+            check = slow and not (df < _TIMING_CLEAN and found > 0.9)
+            if check or (weak and rate < _CONFIRM_RATE_SPM):
                 hs_o, ss_o = cut(part, -hs.R[0])
-                if _read_backwards(ss, ss_o):
+                if slow and _read_backwards(ss, ss_o):
                     hs, ss = hs_o, ss_o
                     report["direction_from_timing"] += 1
-                elif weak:
+                elif weak and not _confirms(ss, ss_o):
                     report["direction_uncertain"] += 1
             elif weak and not slow:
                 report["direction_uncertain"] += 1

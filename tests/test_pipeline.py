@@ -1,5 +1,7 @@
 """File -> features: real exports, and the simulate -> IMU -> pipeline round trip."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pandas as pd
@@ -341,3 +343,12 @@ def test_analyze_forward_option(tmp_path, capsys):
     assert exc.value.code == 2
     with pytest.raises(ValueError, match="forward"):
         analyze_file(path, forward="up")
+
+
+def test_a_longer_drive_the_other_way_confirms_a_weak_direction():
+    """The demo's A06 (seed preset, 31 spm) has a weak asymmetry (-0.08); read the other way
+    its drive is 0.55 of the stroke against 0.45, which confirms the direction: no warning."""
+    root = Path(__file__).resolve().parents[1]
+    df, rep = analyze_file(root / "data" / "demo_cohort" / "A06.parquet")
+    assert "direction_uncertain" not in rep and "direction_from_timing" not in rep
+    assert df.drive_fraction.median() == pytest.approx(0.45, abs=0.01)
