@@ -97,18 +97,18 @@ _TIMING_CLEAN = 0.4
 WEAK_ASYMMETRY = 0.1
 
 
-def _confirms(first: StrokeSet, other: StrokeSet) -> bool:
-    """Whether the other direction's reading, ``other``, confirms the first reading of a
-    session up to 34 spm (drive fractions there are at most about 0.5): read that way its drive
-    is longer by over 0.05 of the stroke, with no more of its finishes found (within 10 %)."""
-    df, found, _ = _drive_timing(first)
-    df_o, found_o, _ = _drive_timing(other)
+def _confirms(first: tuple, other: tuple) -> bool:
+    """Whether the other direction's reading confirms the first reading of a session up to
+    34 spm (drive fractions there are at most about 0.5): read that way its drive is longer by
+    over 0.05 of the stroke, with no more of its finishes found (within 10 %). ``first`` and
+    ``other``: the readings' :func:`_drive_timing`."""
+    (df, found, _), (df_o, found_o, _) = first, other
     return bool(df_o > df + 0.05 and found_o <= found + 0.1)
 
 
-def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool:
-    """Whether a slow session (below 30 spm) read one way, ``first``, was read backwards,
-    judged from its segmentation the other way, ``other``.
+def _read_backwards(first: tuple, other: tuple) -> bool:
+    """Whether a slow session (below 30 spm) read one way was read backwards, judged from its
+    reading the other way (``first``, ``other``: the readings' :func:`_drive_timing`).
 
     Read backwards, a slow session shows a longer drive (about 1 - d for a drive fraction d,
     or the catch put at the drive's peak) and finishes that are missing or scatter. So the
@@ -116,8 +116,7 @@ def _read_backwards(first: StrokeSet, other: StrokeSet) -> bool:
     finds the finish in over 20 % more of the strokes, or in as many (within 10 %) with a
     drive shorter by over 0.05 of the stroke.
     """
-    df, found, _ = _drive_timing(first)
-    df_o, found_o, _ = _drive_timing(other)
+    (df, found, _), (df_o, found_o, _) = first, other
     if not 0.25 < df_o < 0.5:
         return False
     return bool(
@@ -184,16 +183,18 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
             continue
         hs, ss = cut(part, forward)
         if forward is None:
-            df, found, rate = _drive_timing(ss)
+            timing = _drive_timing(ss)
+            df, found, rate = timing
             weak = abs(hs.report["mount"]["forward_asymmetry"]) < WEAK_ASYMMETRY
             slow = rate < _TIMING_RATE_SPM
             check = slow and not (df < _TIMING_CLEAN and found > 0.9)
             if check or (weak and rate < _CONFIRM_RATE_SPM):
                 hs_o, ss_o = cut(part, -hs.R[0])
-                if slow and _read_backwards(ss, ss_o):
+                timing_o = _drive_timing(ss_o)
+                if slow and _read_backwards(timing, timing_o):
                     hs, ss = hs_o, ss_o
                     report["direction_from_timing"] += 1
-                elif weak and not _confirms(ss, ss_o):
+                elif weak and not _confirms(timing, timing_o):
                     report["direction_uncertain"] += 1
             elif weak and not slow:
                 report["direction_uncertain"] += 1

@@ -337,6 +337,7 @@ def test_step_is_a_jump_not_a_kink():
     dip = -4.0 * np.exp(-(((k - at) / 12.0) ** 2))
     Y = np.stack([jump, vee, dip])
     lo, hi = np.full(3, 60), np.full(3, 140)
-    pos = _step_near(Y, lo, hi, 4, np.full(3, 0.5))
+    pos, jump = _step_near(Y, lo, hi, 4, np.full(3, 0.5))
     assert pos[0] == pytest.approx(100.5, abs=0.1)
+    assert jump[0] == pytest.approx(-3.0, rel=0.1)
     assert np.isnan(pos[1]) and np.isnan(pos[2])

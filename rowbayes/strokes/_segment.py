@@ -358,15 +358,15 @@ def _catch_event(tmpl: np.ndarray, centre: int, K: int, h: int) -> np.ndarray:
     seg = tmpl[rows[:, None], r[:, None] + np.arange(-3 * h, 1)]  # (m, 3h + 1)
     brk = r - 3 * h + _two_line_break(seg)
     least = 0.08 * (top - y_min)
-    step = _step_near(tmpl, i_min - K // 2, i_min + 3 * K // 2, max(4, h // 2), least)
+    step, _ = _step_near(tmpl, i_min - K // 2, i_min + 3 * K // 2, max(4, h // 2), least)
     return np.where(np.isfinite(step), step, brk)
 
 
 def _step_near(
     Y: np.ndarray, lo: np.ndarray, hi: np.ndarray, w: int, least: np.ndarray
-) -> np.ndarray:
-    """Position (fractional index) of a step in each row of Y between samples lo and hi; NaN
-    where there is none.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position (fractional index) of a step in each row of Y between samples lo and hi, and
+    its signed jump; NaN where there is none.
 
     A step is where the jump between one-sided line fits (:func:`_jump_kernel`) is the same
     for fits on ``w`` and on ``3w/2`` samples (within 30 %) and at least ``least``: a jump does
@@ -386,7 +386,8 @@ def _step_near(
     a0, a2 = A[rows, np.maximum(j - 1, 0)], A[rows, np.minimum(j + 1, L - 1)]
     a0, a2 = np.where(np.isfinite(a0), a0, a1), np.where(np.isfinite(a2), a2, a1)
     # The jump at position p lies between samples p - 1 and p.
-    return np.where(ok, j - 0.5 + _vertex_offset(a0, a1, a2, maximum=True), np.nan)
+    pos = np.where(ok, j - 0.5 + _vertex_offset(a0, a1, a2, maximum=True), np.nan)
+    return pos, np.where(ok, J1[rows, j], np.nan)
 
 
 def _refine_minima_rows(Y: np.ndarray, centre: np.ndarray, half: int) -> np.ndarray:
@@ -584,11 +585,12 @@ def _mean_stroke_step(t0: float, x: np.ndarray, c: np.ndarray, fs: float, search
     if L < 6 * w:
         return None
     least = 0.1 * (mean.max() - mean.min())
-    pos = _step_near(mean[None], np.array([2 * w]), np.array([L - 2 * w]), w, np.array([least]))[0]
-    if not np.isfinite(pos):
+    pos, jump = _step_near(
+        mean[None], np.array([2 * w]), np.array([L - 2 * w]), w, np.array([least])
+    )
+    if not np.isfinite(pos[0]):
         return None
-    jump = correlate1d(mean, _jump_kernel(w), mode="nearest")[int(round(pos + 0.5))]
-    return float(np.interp(pos, np.arange(L), phase)), 1.0 if jump >= 0 else -1.0
+    return float(np.interp(pos[0], np.arange(L), phase)), 1.0 if jump[0] >= 0 else -1.0
 
 
 def _running_median(frac: np.ndarray, found: np.ndarray, default: float) -> np.ndarray:

@@ -14,19 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..sim import SEED_MOCK_REAL, Corruption
+from ..sim import SEED_MOCK_REAL, Corruption, preset, replace, synthetic_session
 
 __all__ = ["draw_cohort", "simulated_cohort"]
-
-#: Per-athlete parameters drawn by :func:`draw_cohort` (the truth table's columns).
-COHORT_PARAMETERS = (
-    "alpha",
-    "beta",
-    "recovery_blend",
-    "drive_fraction",
-    "thrust_scale",
-    "stroke_rate_spm",
-)
 
 
 def draw_cohort(preset_name: str, n: int, seed: int = 0) -> pd.DataFrame:
@@ -34,8 +24,6 @@ def draw_cohort(preset_name: str, n: int, seed: int = 0) -> pd.DataFrame:
     in log), recovery blend U(0.05, 0.95), drive fraction the preset's + N(0, 0.03) within
     0.40–0.60, thrust scale 1 + N(0, 0.05), stroke rate the preset's + N(0, 1) spm.
     Indexed by athlete id (``B01`` …)."""
-    from ..sim import preset
-
     base = preset(preset_name)
     rng = np.random.default_rng(seed)
     return pd.DataFrame(
@@ -71,7 +59,6 @@ def simulated_cohort(
     import jax
 
     from ..pipeline import analyze_file
-    from ..sim import preset, replace, synthetic_session
 
     base = preset(preset_name)
     frames = []
