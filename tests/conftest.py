@@ -3,8 +3,10 @@
 import os
 from pathlib import Path
 
-# Before JAX initialises its backend: two CPU devices so parallel-chain code paths run.
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+# Before JAX initialises its backend: four CPU devices, as the CLI makes on a 2-core machine, so
+# that four chains run in parallel (pmap) as they do for a user; vectorized over fewer devices
+# the same fit compiled 2-3 times slower (36 s against 17 s for the seed cohort's model)
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 os.environ.setdefault("MPLBACKEND", "Agg")
 # The CLI's persistent compilation cache stays off: tests compile afresh and write nothing to ~
 os.environ.setdefault("ROWBAYES_COMPILE_CACHE", "off")

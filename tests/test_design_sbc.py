@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from rowbayes.cli import main
 from rowbayes.infer import load_model_spec
@@ -83,6 +84,12 @@ def test_ranks_uniform_and_intervals_cover_when_correctly_specified(calibrated):
     for group in ("parameters", "test_quantities"):
         for name, entry in summary[group].items():
             assert entry["rank_p_value"] > 1e-3, (name, entry)
+    # the fits' divergence rate is below 0.3 % at 99 % confidence (one-sided Clopper–Pearson
+    # over the 40 x 2 x 50 transitions: up to 4 divergences pass, 5 fail; 0 seen here); the
+    # count itself depends on floating point, so it is bounded, not matched
+    n = REPLICATES * OPTIONS["chains"] * OPTIONS["draws"]
+    k = summary["divergences"]
+    assert stats.beta.ppf(0.99, k + 1, n - k) < 0.003, k
     cov = pd.read_csv(folder.path / "coverage.csv")
     for _, row in cov.iterrows():
         lo, hi = binomial_range(int(row.intervals), float(row.level), 0.999)

@@ -174,7 +174,7 @@ def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
         info = initialize_model(
             jax.random.key(0), rowing_model, model_args=(d, spec), model_kwargs=obs
         )
-        return info.param_info.z, jax.value_and_grad(info.potential_fn)
+        return info.param_info.z, jax.jit(jax.value_and_grad(info.potential_fn))
 
     z, with_basis = potential(data)
     _, without = potential(plain)

@@ -50,12 +50,14 @@ def test_the_three_required_configs_exist():
 
 def _centred_blend_and_thrust(spec):
     """The spec with the blend and the thrust scale centred and the rest non-centred (the
-    shipped configs centre the drive fraction alone): both parametrisations in one spec."""
+    shipped configs centre the drive fraction alone): both parametrisations in one spec. On a
+    coarse simulator grid: the tests here check the prior, which the grid does not change, and
+    thousands of prior-predictive simulations at the shipped grid took 20 s each."""
     params = tuple(
         dataclasses.replace(p, centered=p.name in ("recovery_blend", "thrust_scale"), scale_min=0.0)
         for p in spec.parameters
     )
-    return dataclasses.replace(spec, parameters=params)
+    return dataclasses.replace(spec, parameters=params, n_drive=8, n_recovery=8)
 
 
 def _base():

@@ -46,7 +46,7 @@ def test_adaptation_windows_are_contiguous_and_leave_a_final_buffer(warmup):
     assert all(s2 >= s1 for s1, s2 in zip(sizes[:-1], sizes[1:], strict=True))
 
 
-@pytest.mark.parametrize("chains", [2, 4])  # 2: parallel on the 2 test devices; 4: vectorized
+@pytest.mark.parametrize("chains", [2, 8])  # 2: parallel on the 4 test devices; 8: vectorized
 def test_pooled_mass_is_exact_for_a_gaussian(chains):
     """For a Gaussian, ∇U = (x − μ)/σ², so √(Var x / Var ∇U) = σ² for any draws: the adapted
     inverse mass is Stan's regularisation of σ² with n = chains × the last window's length,
@@ -86,7 +86,7 @@ def test_sampling_phase_uses_fixed_adapted_kernel_parameters():
     assert res.stats["n_steps"].dtype == np.int32
 
 
-@pytest.mark.parametrize("chains", [2, 4])  # 2 parallel on the test devices, 4 vectorized
+@pytest.mark.parametrize("chains", [2, 8])  # 2 parallel on the 4 test devices, 8 vectorized
 def test_progress_bar_counts_every_chain(capsys, monkeypatch, chains):
     """The chains' callbacks count every iteration of every chain (80 per chain here, a
     multiple of the update interval) before the bar is closed."""

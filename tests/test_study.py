@@ -25,14 +25,15 @@ CHAINS, DRAWS = 2, 100
 N_RANKS = 19  # 19 of the 200 draws, every 10th: far apart enough to be nearly independent
 
 
-@pytest.fixture(scope="module", params=["seed_hull_imu", "hull_imu_gps_power"])
+@pytest.fixture(scope="module", params=["hull_imu_gps_power"])
 def calibration(request):
     """SBC of a shipped config as it ships (its grid, parametrisation, likelihood and error
     budget, two chains) on a real design: the first three athletes of the shipped cohort,
     eight strokes each, whose feature values set the noise and budget units and whose drive
     fractions centre the kinematics bases as in a user's fit (the values themselves are
-    replaced by the prior's simulations). The configs on the seed preset, whose scales the
-    cohort has: hull IMU, and hull IMU with GPS speed and oarlock power."""
+    replaced by the prior's simulations). The config with GPS speed and oarlock power on the
+    seed preset, whose scales the cohort has; the hull-IMU config's calibration, by the same
+    replicates code, is tests/test_design_sbc.py's study."""
     spec = load_model_spec(MODELS / f"{request.param}.toml")
     table = pd.read_csv(COHORT, dtype={"athlete_id": str})
     first = sorted(table["athlete_id"].unique())[:3]
