@@ -28,6 +28,7 @@ __all__ = ["main", "run"]
 
 EXIT_USAGE = 2
 EXIT_GATE = 3  # --strict and the diagnostics gate failed
+FIT_DRAWS = 1000  # `rowbayes fit`'s draws and warmup per chain, which the demo fits with too
 #: Exit status per signal that ends a command: 128 + the signal number, as a shell reports it.
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 #: ``simulate`` refuses to produce more rows than this without ``--max-rows``.
@@ -489,7 +490,8 @@ def _demo_fit(out: Path, data: Path, quick: bool) -> None:
 
     from .infer import fit_table, load_model_spec, save_datatree
 
-    draws = 25 if quick else 500
+    # the fit's own defaults: at 500 draws this cohort's fit failed the gate (ESS 365 < 400)
+    draws = 25 if quick else FIT_DRAWS
     spec = load_model_spec(data / "models" / f"{_DEMO_MODEL}.toml")
     features, posterior = out / "demo_cohort_features.csv", out / "demo_cohort_posterior.nc"
     table, source = _fit_inputs([str(features)], posterior, ["stroke_rate_spm", *spec.features])
@@ -1370,8 +1372,8 @@ def _add_fit(sub) -> None:
     fp.add_argument("--out", required=True, help="output posterior (.nc)")
     fp.add_argument("--method", choices=("nuts", "svi", "least-squares"), default="nuts")
     fp.add_argument("--chains", type=_int_at_least(1), default=4)
-    fp.add_argument("--draws", type=_int_at_least(1), default=1000)
-    fp.add_argument("--warmup", type=_int_at_least(0), default=1000)
+    fp.add_argument("--draws", type=_int_at_least(1), default=FIT_DRAWS)
+    fp.add_argument("--warmup", type=_int_at_least(0), default=FIT_DRAWS)
     fp.add_argument(
         "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
     )

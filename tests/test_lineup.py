@@ -209,6 +209,18 @@ def test_lineup_table_probabilities_and_constraints():
     assert "exhaustive" in format_lineups(r)
 
 
+def test_lineups_from_a_failed_gate_say_so():
+    tree = _tree()
+    assert not any(n.startswith("WARNING") for n in lineup_table(tree, "2x", top=2).notes)
+    tree.attrs.update(gate_passed=0, gate_problems="alpha: R-hat 1.05 > 1.01")
+    r = lineup_table(tree, "2x", top=2)
+    assert r.notes[0].startswith(
+        "WARNING: the fit's diagnostics gate failed (alpha: R-hat 1.05 > 1.01): these lineup "
+        "probabilities"
+    )
+    assert r.notes[0] in format_lineups(r)
+
+
 def test_the_swap_search_finds_the_exhaustive_optimum():
     tree = _tree(n=7, seed=3)
     full = lineup_table(tree, "4x", top=1, keep=4)

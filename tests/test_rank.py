@@ -16,6 +16,7 @@ from scipy import stats
 from rowbayes.cli import main
 from rowbayes.decide import (
     UNSURE,
+    format_ranking,
     mean_mcse,
     metric_draws,
     rank_probabilities,
@@ -265,6 +266,24 @@ def test_the_note_says_in_words_when_the_metric_rests_on_unmeasured_parameters()
     (note,) = few.notes
     assert "1/6 athletes (A02)" in note and "verdict fragile" in note
     assert dict(zip(few.table.athlete_id, few.table.verdict, strict=True))["A02"] == "fragile"
+
+
+def test_a_failed_gate_is_said_where_the_ranks_are_shown():
+    """Ranks from a fit whose diagnostics gate failed carry a WARNING naming its first
+    problems; a passed gate, or a file without one, adds nothing."""
+    tree = _tree(4, verdict="identified")
+    assert rank_table(tree, "alpha").notes == ()
+    tree.attrs.update(gate_passed=1, gate_problems="")
+    assert rank_table(tree, "alpha").notes == ()
+    problems = "alpha: R-hat 1.05 > 1.01; alpha: bulk ESS 80 < 400; noise: tail ESS 90 < 400"
+    tree.attrs.update(gate_passed=0, gate_problems=problems)
+    r = rank_table(tree, "alpha")
+    (note,) = r.notes
+    assert note.startswith(
+        "WARNING: the fit's diagnostics gate failed (alpha: R-hat 1.05 > 1.01; alpha: bulk ESS "
+        "80 < 400; ...): these rank probabilities"
+    )
+    assert note in format_ranking(r)
 
 
 def test_the_dri_point_ranking_is_shown_beside_and_its_overconfident_pairs_counted():

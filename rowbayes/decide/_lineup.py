@@ -42,7 +42,14 @@ from ..sim import (
     seat_sides,
     steady_state,
 )
-from ._metric import RACE_DISTANCE, _posterior, athlete_values, chunked, reference_rate
+from ._metric import (
+    RACE_DISTANCE,
+    _posterior,
+    athlete_values,
+    chunked,
+    gate_warning,
+    reference_rate,
+)
 from ._probabilities import INTERVAL, mean_mcse
 
 __all__ = ["LineupResult", "lineup_table", "format_lineups", "SIDES"]
@@ -408,6 +415,9 @@ def lineup_table(
         f"P(best) and regret are among the {len(kept)} evaluated lineups; the crews left out "
         f"held P(best) = {max(outside, 0.0):.3f} in stage 1",
     ]
+    gate = gate_warning(tree, "lineup probabilities")
+    if gate:
+        notes.insert(0, gate)
     return LineupResult(
         table=table,
         times=times[..., order],

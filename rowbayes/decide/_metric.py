@@ -34,6 +34,7 @@ __all__ = [
     "metric_draws",
     "metric_names",
     "athlete_dri",
+    "gate_warning",
     "RACE_DISTANCE",
     "athlete_values",
     "chunked",
@@ -116,6 +117,22 @@ def _posterior(tree, source):
             fix="use a posterior written by `rowbayes fit`",
         )
     return post
+
+
+def gate_warning(tree, decision: str) -> str | None:
+    """A WARNING line when the posterior file records a failed diagnostics gate (``rowbayes
+    fit``'s R-hat, ESS, divergence and BFMI checks), else None: a decision computed from such
+    draws inherits their problems, so it says so where it is shown."""
+    attrs = tree.attrs
+    if "gate_passed" not in attrs or int(attrs["gate_passed"]):
+        return None
+    problems = str(attrs.get("gate_problems", "")).split("; ")
+    shown = "; ".join(problems[:2]) + ("; ..." if len(problems) > 2 else "")
+    return (
+        f"WARNING: the fit's diagnostics gate failed ({shown}): these {decision} come from "
+        "draws that are not trustworthy yet; refit (more --draws and --warmup, or what the "
+        "fit's gate suggests) before deciding on them"
+    )
 
 
 def _athlete_variables(post) -> list[str]:

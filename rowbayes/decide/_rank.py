@@ -10,7 +10,7 @@ import pandas as pd
 
 from .._errors import InputError
 from ..infer import NOT_MEASURED, VERDICTS
-from ._metric import MetricDraws, athlete_dri, metric_draws
+from ._metric import MetricDraws, athlete_dri, gate_warning, metric_draws
 from ._probabilities import Ranking, rank_probabilities
 
 __all__ = ["RankResult", "rank_table", "format_ranking", "rankability_reading", "UNSURE"]
@@ -100,6 +100,9 @@ def rank_table(
     verdicts = _verdicts(tree, m)
     table["verdict"] = table.athlete_id.map(verdicts).fillna("") if verdicts else ""
     notes = _verdict_notes(tree, m)
+    gate = gate_warning(tree, "rank probabilities")
+    if gate:
+        notes.insert(0, gate)
     if m.point:
         notes.append(
             f"NOTE: {m.name} is a point value per athlete: its ranks look certain only because "
