@@ -45,6 +45,7 @@ _LONG_FILES = (
     "test_design_sbc.py",
     "test_cli.py",
     "test_calibration.py",
+    "test_notebooks.py",
     "test_study.py",
     "test_demo_wheel.py",
     "test_boats.py",
