@@ -5,6 +5,7 @@ command's outputs.
 The matrices come from the generator below, written here and independent of the model code:
 boat speed = v0 × exp(condition_p + shell_b + mean of the crew's athlete effects + noise)."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -222,6 +223,11 @@ def test_the_command_runs_on_the_shipped_example_and_refuses_to_overwrite(tmp_pa
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "-- port (8 athletes)" in printed and "two-swaps matrix" in printed
+    # seats are contested within a side: 2 x 28 pairs, and none of another side named
+    (line,) = [s for s in printed.splitlines() if s.startswith("two-swaps matrix")]
+    assert " of 56 within-side pairs " in line
+    for a, b in re.findall(r"([PS]\d\d) over ([PS]\d\d)", line):
+        assert a[0] == b[0], line
     ranks = pd.read_csv(out / "ranks.csv")
     assert sorted(ranks.side.unique()) == ["port", "starboard"] and len(ranks) == 16
     assert {"p_top2", "p_rank_8", "sucra", "expected_rank_mcse"} <= set(ranks.columns)

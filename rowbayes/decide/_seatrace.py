@@ -355,8 +355,24 @@ class SeatraceResult:
     @property
     def matrix_unsure(self) -> pd.DataFrame:
         """Pairs the matrix method orders that the posterior cannot, each once (the matrix
-        method's faster first)."""
-        return self.pairwise[self.pairwise.matrix_unsure & self.pairwise.matrix_better]
+        method's faster first); with sides, only pairs who compete for a seat (one side, or
+        either rows both)."""
+        p = self.pairwise
+        return p[p.matrix_unsure & p.matrix_better & self._rivals]
+
+    @property
+    def compared_pairs(self) -> int:
+        """How many pairs :attr:`matrix_unsure` is drawn from."""
+        p = self.pairwise
+        return int((self._rivals & (p.athlete_id < p.other_id)).sum())
+
+    @property
+    def _rivals(self) -> pd.Series:
+        p = self.pairwise
+        if "athlete_side" not in p:
+            return pd.Series(True, index=p.index)
+        a, b = p.athlete_side, p.other_side
+        return (a == b) | (a == "both") | (b == "both")
 
 
 def _groups(athletes, sides) -> dict[str, list[str]]:
@@ -508,14 +524,15 @@ def format_seatrace(result: SeatraceResult, rows: int = 10) -> str:
             lines.append(rankability_reading(r.rankability))
         best = r.best_set
         lines.append(f"90 % set for rank 1: {len(best)} of {r.n} ({', '.join(best[:8])})")
-    n = len(f.athletes)
     unsure = result.matrix_unsure
+    within = " within-side" if "athlete_side" in result.pairwise else ""
     ex = ", ".join(
         f"{row.athlete_id} over {row.other_id} (P={row.p_better:.2f})"
         for row in unsure.head(3).itertuples()
     )
     lines.append(
-        f"two-swaps matrix (sum of times per piece): {len(unsure)} of {n * (n - 1) // 2} pairs "
+        f"two-swaps matrix (sum of times per piece): {len(unsure)} of "
+        f"{result.compared_pairs}{within} pairs "
         f"it orders the posterior cannot (P within {UNSURE[0]}-{UNSURE[1]})"
         + (f", e.g. {ex}" if ex else "")
     )
