@@ -644,6 +644,16 @@ def _cmd_analyze(args) -> int:
             read_options=_read_options(args, path),
             forward=args.forward,
         )
+        if args.skip_start > 0:
+            early = df["t_start"].to_numpy(float) < args.skip_start
+            report["skipped_at_start"] = int(early.sum())
+            df = df[~early]
+            if df.empty:
+                raise InputError(
+                    f"no stroke starts after the first {args.skip_start:g} s",
+                    path=path,
+                    fix="give a smaller --skip-start",
+                )
         frames.append(df)
         cleaned = ", ".join(f"{k}={v}" for k, v in report.items() if k != "file" and v)
         print(f"{path}: {cleaned}", file=sys.stderr)
@@ -1108,6 +1118,16 @@ def _int_at_least(low: int, high: int | None = None):
     return parse
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text} is not a time of 0 s or more")
+    return value
+
+
 def _holdout(text: str) -> int:
     value = _int_at_least(0)(text)
     if value == 1:
@@ -1353,6 +1373,14 @@ def _add_analyze(sub) -> None:
         choices=("raise", "nan"),
         help="Quiske files: a damaged curve is an error (raise, the default) or leaves that "
         "stroke's curve features empty (nan)",
+    )
+    a.add_argument(
+        "--skip-start",
+        type=_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help="drop each file's strokes that start in its first SECONDS (a start from rest or "
+        "a warm-up, whose strokes are not the steady rowing the models describe; default 0)",
     )
     _add_output(a)
     a.set_defaults(func=_cmd_analyze)

@@ -46,6 +46,7 @@ _LONG_FILES = (
     "test_cli.py",
     "test_calibration.py",
     "test_notebooks.py",
+    "test_readme.py",
     "test_study.py",
     "test_demo_wheel.py",
     "test_boats.py",

@@ -352,3 +352,29 @@ def test_a_longer_drive_the_other_way_confirms_a_weak_direction():
     df, rep = analyze_file(root / "data" / "demo_cohort" / "A06.parquet")
     assert "direction_uncertain" not in rep and "direction_from_timing" not in rep
     assert df.drive_fraction.median() == pytest.approx(0.45, abs=0.01)
+
+
+def test_skip_start_drops_the_strokes_of_each_files_first_seconds(tmp_path, capsys):
+    """`--skip-start S` keeps exactly the strokes that start at S s or later in each file,
+    counts the rest on the file's line, and refuses one that would leave a file empty."""
+    root = Path(__file__).resolve().parents[1] / "data" / "demo_cohort"
+    files = [str(root / "A01.parquet"), str(root / "A06.parquet")]
+    everything, some = tmp_path / "all.csv", tmp_path / "some.csv"
+    assert main(["analyze", *files, "--out", str(everything)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", *files, "--skip-start", "10", "--out", str(some)]) == 0
+    err = capsys.readouterr().err
+    full, kept = pd.read_csv(everything), pd.read_csv(some)
+    expected = full[full.t_start >= 10.0].reset_index(drop=True)
+    pd.testing.assert_frame_equal(kept, expected)
+    lines = {ln.split(": ")[0].rsplit("/", 1)[-1]: ln for ln in err.splitlines() if ": " in ln}
+    for athlete, rows in full.groupby("athlete_id"):
+        early = int((rows.t_start < 10.0).sum())
+        assert early > 0 and f"skipped_at_start={early}" in lines[f"{athlete}.parquet"]
+    assert main(["analyze", *files, "--skip-start", "1e4", "--out", str(tmp_path / "x.csv")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "no stroke starts after the first 10000 s" in line and "A01.parquet" in line
+    assert not (tmp_path / "x.csv").exists()
+    with pytest.raises(SystemExit) as exc:
+        main(["analyze", *files, "--skip-start", "-1", "--out", str(tmp_path / "x.csv")])
+    assert exc.value.code == 2
