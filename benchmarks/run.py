@@ -616,16 +616,20 @@ MEASURES: list[Measure] = [
 
 
 def select(only: str | None) -> list[Measure]:
-    """Measures named ``only``, or whose name starts with ``only`` (e.g. ``steady``)."""
+    """Measures named in ``only`` (comma-separated), or whose name starts with one of its
+    names (e.g. ``steady``), in the table's order."""
     if only is None:
         return list(MEASURES)
-    chosen = [m for m in MEASURES if m.name == only] or [
-        m for m in MEASURES if m.name.startswith(only)
-    ]
-    if not chosen:
-        names = ", ".join(m.name for m in MEASURES)
-        raise SystemExit(f"error: no measure named {only!r}; choose from: {names}")
-    return chosen
+    picked = set()
+    for name in (n.strip() for n in only.split(",")):
+        hits = [m for m in MEASURES if m.name == name] or [
+            m for m in MEASURES if m.name.startswith(name)
+        ]
+        if not hits:
+            names = ", ".join(m.name for m in MEASURES)
+            raise SystemExit(f"error: no measure named {name!r}; choose from: {names}")
+        picked.update(m.name for m in hits)
+    return [m for m in MEASURES if m.name in picked]
 
 
 # ---- output ----------------------------------------------------------------------------
@@ -645,7 +649,7 @@ def machine_info() -> list[str]:
     ]
 
 
-def write_markdown(path: Path, info: list[str], lines: list[str], cfg: Config) -> None:
+def write_markdown(path: Path, info: list[str], lines: list[str], cfg: Config, left_out=()) -> None:
     text = "\n".join(
         [
             "# rowbayes benchmarks",
@@ -655,6 +659,7 @@ def write_markdown(path: Path, info: list[str], lines: list[str], cfg: Config) -
             *(f"- {x}" for x in info),
             f"- timing: best of repeats until >= {cfg.min_time:g} s elapsed "
             f"(at least {cfg.min_repeats}), JIT compilation reported separately",
+            *([f"- not run this time (`--only`): {', '.join(left_out)}"] if left_out else []),
             "",
             "```",
             *lines,
@@ -678,7 +683,10 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, help="Markdown file for the results (e.g. RESULTS.md)")
-    ap.add_argument("--only", help="run one measure (or those whose name starts with this)")
+    ap.add_argument(
+        "--only",
+        help="run these measures (comma-separated; a name runs those that start with it)",
+    )
     ap.add_argument("--quick", action="store_true", help="short repeats (smoke test)")
     ap.add_argument("--list", action="store_true", help="list the measures and exit")
     args = ap.parse_args(argv)
@@ -698,7 +706,8 @@ def main(argv: list[str] | None = None) -> int:
         print(line, flush=True)
         lines.append(line)
     if args.out is not None:
-        write_markdown(args.out, info, lines, cfg)
+        left_out = [m.name for m in MEASURES if m not in chosen]
+        write_markdown(args.out, info, lines, cfg, left_out)
         print(f"# wrote {args.out}")
     return 0
 

@@ -284,6 +284,9 @@ def test_a_failed_gate_is_said_where_the_ranks_are_shown():
         "80 < 400; ...): these rank probabilities"
     )
     assert note in format_ranking(r)
+    tree.attrs.update(gate_passed=1, gate_checked=0, gate_method="svi")
+    (note,) = rank_table(tree, "alpha").notes
+    assert note.startswith("NOTE: the fit is svi, not NUTS: no convergence check applies")
 
 
 def test_the_dri_point_ranking_is_shown_beside_and_its_overconfident_pairs_counted():

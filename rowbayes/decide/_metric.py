@@ -121,9 +121,16 @@ def _posterior(tree, source):
 
 def gate_warning(tree, decision: str) -> str | None:
     """A WARNING line when the posterior file records a failed diagnostics gate (``rowbayes
-    fit``'s R-hat, ESS, divergence and BFMI checks), else None: a decision computed from such
-    draws inherits their problems, so it says so where it is shown."""
+    fit``'s R-hat, ESS, divergence and BFMI checks), a NOTE when its draws were not checked
+    (SVI, least squares), else None: a decision computed from such draws inherits their
+    problems, so it says so where it is shown."""
     attrs = tree.attrs
+    if "gate_checked" in attrs and not int(attrs["gate_checked"]):
+        method = attrs.get("gate_method", "not MCMC")
+        return (
+            f"NOTE: the fit is {method}, not NUTS: no convergence check applies to its draws "
+            f"and their intervals may be too narrow; these {decision} inherit that"
+        )
     if "gate_passed" not in attrs or int(attrs["gate_passed"]):
         return None
     problems = str(attrs.get("gate_problems", "")).split("; ")
