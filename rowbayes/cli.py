@@ -1408,10 +1408,11 @@ def _add_fit(sub) -> None:
     fp.add_argument(
         "--target-accept",
         type=_open_unit_interval,
-        default=0.8,
+        default=None,
         metavar="P",
-        help="NUTS target acceptance probability (default 0.8); raise it (0.9, 0.95) when "
-        "the gate reports divergent transitions",
+        help="NUTS target acceptance probability (default: the config's [sampler] "
+        "target_accept, else 0.8); raise it (0.9, 0.95) when the gate reports divergent "
+        "transitions",
     )
     fp.add_argument(
         "--holdout-every",

@@ -28,6 +28,8 @@ def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config):
     assert set(table.athlete_id) == set(truth.index)
     spec = load_model_spec(ROOT / "models" / f"{config}.toml")
     fit = fit_table(table, spec, chains=2, draws=300, warmup=300, seed=0, progress=False)
+    # the config's own target acceptance (the 8+ fits at 0.9), recorded with the draws
+    assert fit.tree.attrs["target_accept"] == spec.target_accept == (0.9 if preset == "8+" else 0.8)
     cov = truth_coverage(fit.summary, truth)
     assert cov.ok.all(), cov.to_string()
     rows = fit.summary[fit.summary.athlete.astype(str) != ""]

@@ -75,6 +75,8 @@ def _base():
             "not a feature",
         ),
         (lambda d: d["likelihood"].update(nu=-1), "likelihood.nu", "must be positive"),
+        (lambda d: d.update(sampler={"target_accept": 1.2}), "sampler.target_accept", "(0, 1)"),
+        (lambda d: d.update(sampler={"max_depth": 5}), "sampler.max_depth", "unknown key"),
         (
             lambda d: d["likelihood"].update(discrepancy=0.5),
             "likelihood.discrepancy",

@@ -119,6 +119,7 @@ class ModelSpec:
     n_drive: int = 16
     n_recovery: int = 16
     rate_bin_spm: float = 2.0
+    target_accept: float = 0.8  # NUTS's target acceptance probability when a fit gives none
     source: str = ""
 
     def __post_init__(self):
@@ -169,6 +170,7 @@ class ModelSpec:
             },
             "simulator": {"n_drive": self.n_drive, "n_recovery": self.n_recovery},
             "data": {"rate_bin_spm": self.rate_bin_spm},
+            "sampler": {"target_accept": self.target_accept},
         }
 
     def _budget(self) -> dict:
@@ -216,7 +218,7 @@ def _number(d, key, prefix, source, *, positive=False, default=None):
 
 def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
     """Validate a config dict (the parsed TOML); errors name the offending key."""
-    _unknown(d, {"model", "simulator", "likelihood", "data", "parameters"}, "", source)
+    _unknown(d, {"model", "simulator", "likelihood", "data", "sampler", "parameters"}, "", source)
     m = _table(d, "model", source)
     _unknown(m, {"name", "preset", "overrides"}, "model.", source)
     name = m.get("name", Path(source).stem if source else "model")
@@ -267,6 +269,12 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
     data = _table(d, "data", source)
     _unknown(data, {"rate_bin_spm"}, "data.", source)
     rate_bin = _number(data, "rate_bin_spm", "data.", source, positive=True, default=2.0)
+
+    sampler = _table(d, "sampler", source)
+    _unknown(sampler, {"target_accept"}, "sampler.", source)
+    target_accept = _number(sampler, "target_accept", "sampler.", source, default=0.8)
+    if not 0.0 < target_accept < 1.0:
+        raise _err(source, "sampler.target_accept", f"{target_accept!r} is not in (0, 1)")
 
     params = []
     for pname, pd in _table(d, "parameters", source).items():
@@ -366,6 +374,7 @@ def parse_model_spec(d: dict, source: str = "") -> ModelSpec:
         n_drive=n_drive,
         n_recovery=n_recovery,
         rate_bin_spm=rate_bin,
+        target_accept=target_accept,
         source=source,
     )
 

@@ -117,14 +117,15 @@ def fit_table(
     draws: int = 1000,
     warmup: int = 1000,
     seed: int = 0,
-    target_accept: float = 0.8,
+    target_accept: float | None = None,
     progress: bool = True,
     source: str = "features table",
     holdout_every: int = 0,
 ) -> Fit:
     """Features table -> posterior tree with diagnostics, prior draws and posterior predictive.
 
-    ``target_accept`` is NUTS's target acceptance probability (raise it when the gate reports
+    ``target_accept`` is NUTS's target acceptance probability (default: the config's
+    ``[sampler] target_accept``, else 0.8; raise it when the gate reports
     divergent transitions). ``holdout_every = k > 0`` leaves every k-th stroke out of the
     likelihood (their cells are masked) so the posterior predictive can be checked on strokes
     the fit has not seen.
@@ -141,6 +142,8 @@ def fit_table(
             column="holdout_every",
             fix="use 0 (no holdout) or K >= 2 (every K-th stroke held out)",
         )
+    if target_accept is None:
+        target_accept = spec.target_accept
     table = check_table(table, ["stroke_rate_spm", *spec.features], source)
     data = cohort_data(table, spec, source)
     fit_data = data
