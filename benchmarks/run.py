@@ -622,6 +622,8 @@ def select(only: str | None) -> list[Measure]:
         return list(MEASURES)
     picked = set()
     for name in (n.strip() for n in only.split(",")):
+        if not name:
+            raise SystemExit(f"error: --only {only!r} names an empty measure")
         hits = [m for m in MEASURES if m.name == name] or [
             m for m in MEASURES if m.name.startswith(name)
         ]

@@ -51,7 +51,7 @@ DATA = _data.__enter__()
 SAMPLES, MODELS = DATA / "samples", DATA / "models"
 
 # %% [markdown]
-# ## A raw hull-IMU session
+# ## A raw hull-IMU session (synthetic, with real sensors' errors)
 # 100 Hz accelerometer and gyroscope in the sensor's frame. The pipeline removes the static
 # bias, aligns the sensor to the hull, finds the catches and finishes and computes each
 # stroke's features; its report says what it cleaned and flagged.
@@ -85,7 +85,8 @@ assert quiske.recovery_pitch_rms.isna().all() and quiske.gps_speed.notna().mean(
 
 # %% [markdown]
 # ## What a phone can inform: the fit
-# `single_phone_gps` observes the stroke rate's drive fraction, the check area and GPS speed.
+# `single_phone_gps` observes the drive fraction, the check area, the recovery's speed loss
+# and GPS speed.
 # The summary's verdicts say, per parameter, whether the strokes measured it or the prior
 # speaks; α and β act here only through the drag augmentation, which these channels barely
 # see.

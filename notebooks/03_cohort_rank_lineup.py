@@ -49,12 +49,11 @@ DATA = _data.__enter__()
 # %% [markdown]
 # ## Sensor files → features
 # One Parquet file per athlete; the athlete id is the file name. The sessions start from rest,
-# so the first 10 s are dropped.
+# so the strokes of the first 10 s are dropped.
 
 # %%
 paths = sorted((DATA / "samples" / "demo_cohort").glob("*.parquet"))
-table, reports = analyze_files(paths)
-table = table[table.t_start >= 10.0]
+table, reports = analyze_files(paths, skip_start=10.0)
 print(table.groupby("athlete_id")[["stroke_rate_spm", "drive_fraction", "check_area"]].mean())
 truth = pd.read_csv(DATA / "samples" / "demo_cohort_truth.csv").set_index("athlete_id")
 

@@ -61,7 +61,7 @@ print(format_seatrace(result))
 
 # %%
 truth = pd.read_csv(SAMPLES / "seatrace_example_truth.csv", dtype={"athlete_id": str})
-e = result.effects.drop_duplicates("athlete_id").merge(truth, on="athlete_id")
+e = result.effects.merge(truth, on="athlete_id")
 covered = int(((e.effect_q05_s <= e.effect_s) & (e.effect_s <= e.effect_q95_s)).sum())
 print(f"90 % intervals covering the true effect: {covered} of {len(e)}")
 fig, ax = plt.subplots(figsize=(5, 4))

@@ -475,8 +475,8 @@ def _demo_cohort(out: Path, data: Path, quick: bool) -> None:
             path=folder,
             fix="reinstall rowbayes (in a checkout: run `python data/make_samples.py`)",
         )
-    table = pd.concat([analyze_file(f)[0] for f in files], ignore_index=True)
-    table = table[table.t_start >= 10.0]  # the simulated sessions start from rest
+    # the simulated sessions start from rest
+    table = pd.concat([analyze_file(f, skip_start=10.0)[0] for f in files], ignore_index=True)
     write_table(table, out / "demo_cohort_features.csv", force=True)
     print(
         f"[analyze] demo cohort: {len(table)} strokes of {len(files)} athletes -> "
@@ -643,19 +643,12 @@ def _cmd_analyze(args) -> int:
             n_recovery=args.n_recovery,
             read_options=_read_options(args, path),
             forward=args.forward,
+            skip_start=args.skip_start,
         )
-        if args.skip_start > 0:
-            early = df["t_start"].to_numpy(float) < args.skip_start
-            report["skipped_at_start"] = int(early.sum())
-            df = df[~early]
-            if df.empty:
-                raise InputError(
-                    f"no stroke starts after the first {args.skip_start:g} s",
-                    path=path,
-                    fix="give a smaller --skip-start",
-                )
         frames.append(df)
-        cleaned = ", ".join(f"{k}={v}" for k, v in report.items() if k != "file" and v)
+        cleaned = ", ".join(
+            f"{k}={v}" for k, v in report.items() if k != "file" and (v or k == "skipped_at_start")
+        )
         print(f"{path}: {cleaned}", file=sys.stderr)
         if report.get("direction_uncertain"):
             print(

@@ -338,6 +338,7 @@ def analyze_file(
     n_recovery: int = 32,
     read_options: dict | None = None,
     forward=None,
+    skip_start: float = 0.0,
 ) -> tuple[pd.DataFrame, dict]:
     """Features table of one file and a report of what was read, cleaned and flagged.
 
@@ -345,7 +346,11 @@ def analyze_file(
     the file name without extension. ``read_options`` go to the format's reader (e.g.
     ``time_unit`` for :func:`~rowbayes.io.read_imu`). ``forward``: an IMU file's sensor axis
     that points to the bow (:func:`strokes_from_recording`); other formats ignore it.
+    ``skip_start`` [s]: strokes that start within this time of the file's first sample are
+    dropped (a start from rest, a warm-up) and counted as ``skipped_at_start``.
     """
+    if not (np.isfinite(skip_start) and skip_start >= 0):
+        raise ValueError(f"skip_start={skip_start!r} must be a time of 0 s or more")
     path = Path(path)
     athlete_id = athlete_id or path.stem.split("_")[0]
     session_id = session_id or path.stem
@@ -374,6 +379,16 @@ def analyze_file(
         if {"stroke_drive_time_s", "stroke_recovery_time_s"} <= set(obj.columns):
             drive = obj["stroke_drive_time_s"].to_numpy(float)
             df["drive_fraction"] = drive / (drive + obj["stroke_recovery_time_s"].to_numpy(float))
+    if skip_start > 0 and len(df):
+        early = df["t_start"].to_numpy(float) < _first_time(obj, df) + skip_start
+        report["skipped_at_start"] = int(early.sum())
+        df = df[~early].reset_index(drop=True)
+        if df.empty:
+            raise InputError(
+                f"no stroke starts after the first {skip_start:g} s",
+                path=path,
+                fix="give a smaller skip_start (--skip-start)",
+            )
     report["strokes"] = len(df)
     for flag, bit in QUALITY_FLAGS.items():
         report[f"flag_{flag}"] = int(np.count_nonzero(df["quality"].to_numpy() & bit))
@@ -382,6 +397,17 @@ def analyze_file(
             "no strokes found", path=path, fix="check the sensor file covers rowing at 16-44 spm"
         )
     return df, report
+
+
+def _first_time(obj, df: pd.DataFrame) -> float:
+    """The time [s] of a file's first sample on the clock of its strokes' ``t_start``: an
+    IMU recording's first timestamp (the file's clock, not shifted to 0), a Quiske export's
+    0 (its reader shifts it), a per-stroke table's first stroke."""
+    if isinstance(obj, io.Recording):
+        return float(obj.t[0])
+    if isinstance(obj, io.QuiskeStrokes):
+        return 0.0
+    return float(df["t_start"].min())
 
 
 def analyze_files(
@@ -393,6 +419,7 @@ def analyze_files(
     n_drive: int = 32,
     n_recovery: int = 32,
     forward=None,
+    skip_start: float = 0.0,
 ):
     """:func:`analyze_file` over several files; one table, one report per file."""
     frames, reports = [], []
@@ -404,6 +431,7 @@ def analyze_files(
             n_drive=n_drive,
             n_recovery=n_recovery,
             forward=forward,
+            skip_start=skip_start,
         )
         frames.append(df)
         reports.append(rep)

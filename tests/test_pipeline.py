@@ -371,6 +371,15 @@ def test_skip_start_drops_the_strokes_of_each_files_first_seconds(tmp_path, caps
     for athlete, rows in full.groupby("athlete_id"):
         early = int((rows.t_start < 10.0).sum())
         assert early > 0 and f"skipped_at_start={early}" in lines[f"{athlete}.parquet"]
+    # measured from the file's first sample, not from its clock's zero
+    shifted = pd.read_parquet(files[0])
+    shifted["t"] += 1000.0
+    shifted.to_parquet(tmp_path / "A01.parquet")
+    late, rep = analyze_file(tmp_path / "A01.parquet", skip_start=10.0)
+    first = kept[kept.athlete_id == "A01"]
+    assert rep["skipped_at_start"] == int((full[full.athlete_id == "A01"].t_start < 10).sum())
+    np.testing.assert_allclose(late.t_start, first.t_start + 1000.0, rtol=1e-12)
+    assert rep["strokes"] == len(late) == len(first)
     assert main(["analyze", *files, "--skip-start", "1e4", "--out", str(tmp_path / "x.csv")]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "no stroke starts after the first 10000 s" in line and "A01.parquet" in line

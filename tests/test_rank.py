@@ -420,9 +420,14 @@ def test_rank_help(capsys):
     assert "usage: rowbayes rank" in text and "--metric" in text and "pairwise" in text
 
 
-@pytest.mark.parametrize("config", ["seed_hull_imu", "hull_imu_gps", "eight_hull_imu_gps"])
+@pytest.mark.parametrize(
+    "config", ["seed_hull_imu", "hull_imu_gps", "eight_hull_imu_gps", "eight_hull_imu"]
+)
 def test_the_stored_config_gives_back_the_model_spec(config):
     from rowbayes.infer import spec_from_config
 
     spec = load_model_spec(f"models/{config}.toml")
-    assert spec_from_config(spec.as_dict(), spec.source) == spec
+    back = spec_from_config(spec.as_dict(), spec.source)
+    assert back == spec
+    # the sampler's setting is not part of equality: checked apart
+    assert back.target_accept == spec.target_accept == (0.9 if config == "eight_hull_imu" else 0.8)

@@ -1,7 +1,8 @@
 """The README's examples run as written: its console blocks' commands in a shell, one after
 another in a fresh folder holding the checkout's `data/` and `models/`, then its Python
-block. Each command exits 0, and the first and last output lines shown (the headers and
-`wrote ...` lines, not the floating-point values between them) are what it prints."""
+block. Each command exits 0, and the first and last output lines shown (the headers, with
+spaces normalised since a table's column widths follow its values, and the `wrote ...` lines;
+not the floating-point values between them) are what it prints."""
 
 import os
 import re
@@ -50,8 +51,9 @@ def test_the_readme_examples_run_as_written(tmp_path):
         )
         assert done.returncode == 0, (command, done.stderr[-2000:])
         printed = (done.stdout + done.stderr).splitlines()
-        for line in (shown[0], shown[-1]):
-            assert line in printed, (command, line, printed[-20:])
+        words = [" ".join(p.split()) for p in printed]
+        assert " ".join(shown[0].split()) in words, (command, shown[0], printed[:5])
+        assert shown[-1] in printed, (command, shown[-1], printed[-5:])
     (python,) = _blocks("python")
     done = subprocess.run(
         [sys.executable, "-c", python], cwd=tmp_path, env=env, capture_output=True, text=True

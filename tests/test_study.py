@@ -32,8 +32,9 @@ def calibration(request):
     eight strokes each, whose feature values set the noise and budget units and whose drive
     fractions centre the kinematics bases as in a user's fit (the values themselves are
     replaced by the prior's simulations). The config with GPS speed and oarlock power on the
-    seed preset, whose scales the cohort has; the hull-IMU config's calibration, by the same
-    replicates code, is tests/test_design_sbc.py's study."""
+    seed preset, whose scales the cohort has. The hull-IMU config's calibration is
+    tests/test_design_sbc.py's study (the same replicate engine, 40 replicates of 2 athletes x
+    5 strokes, shorter chains)."""
     spec = load_model_spec(MODELS / f"{request.param}.toml")
     table = pd.read_csv(COHORT, dtype={"athlete_id": str})
     first = sorted(table["athlete_id"].unique())[:3]

@@ -34,7 +34,7 @@ class RankResult:
         the DRI, ``dri_better`` (the DRI ranks the athlete above the other) and
         ``dri_overconfident`` (it does, but the posterior cannot order the pair:
         P(better) within :data:`UNSURE`).
-    notes : NOTE lines, in words.
+    notes : WARNING (a failed diagnostics gate) and NOTE lines, in words.
     dri_reason : why the DRI comparison is missing ("" when it is there).
     top_k : the k of the table's ``p_top{k}`` column.
     """

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
@@ -119,7 +119,9 @@ class ModelSpec:
     n_drive: int = 16
     n_recovery: int = 16
     rate_bin_spm: float = 2.0
-    target_accept: float = 0.8  # NUTS's target acceptance probability when a fit gives none
+    # NUTS's target acceptance when a fit gives none: how to sample, not what the model is,
+    # so it is left out of equality and of the hash that keys compiled programs
+    target_accept: float = field(default=0.8, compare=False)
     source: str = ""
 
     def __post_init__(self):
@@ -463,6 +465,7 @@ def spec_from_config(config: dict, source: str = "") -> ModelSpec:
         "simulator": dict(config.get("simulator", {})),
         "likelihood": lik,
         "data": dict(config.get("data", {})),
+        "sampler": dict(config.get("sampler", {})),
         "parameters": params,
     }
     return parse_model_spec(toml, source)
