@@ -1304,8 +1304,9 @@ def _add_simulate(sub) -> None:
 def _add_figures(sub) -> None:
     f = sub.add_parser(
         "figures",
-        help="regenerate the seed paper's figures 1-8",
-        description="Regenerate the seed paper's simulator figures 1-8 as PNGs.",
+        help="regenerate the seed paper's figures 1-9",
+        description="Regenerate the seed paper's simulator figures 1-8 and its synthetic "
+        "vs mock-real IMU figure 9 as PNGs.",
     )
     f.add_argument("--preset", choices=("seed", "8+", "1x"), default="seed", help=_PRESET_HELP)
     f.add_argument("--out", required=True, help="output folder")

@@ -122,10 +122,10 @@ def test_unknown_output_format(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_figures_writes_eight_pngs_and_protects_them(tmp_path, capsys):
+def test_figures_writes_nine_pngs_and_protects_them(tmp_path, capsys):
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 0
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert len(pngs) == 8 and pngs[0].startswith("fig1_")
+    assert len(pngs) == 9 and pngs[0].startswith("fig1_")
     for p in tmp_path.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 2

@@ -1,4 +1,4 @@
-"""The seed paper's simulator figures 1–8, regenerated."""
+"""The seed paper's simulator figures 1–8 and its synthetic-IMU figure 9, regenerated."""
 
 from __future__ import annotations
 
@@ -9,7 +9,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..features import channel_features, simulated_channels
-from ..sim import Params, Trajectory, preset, replace, shape_mean, simulate, steady_state
+from ..sim import (
+    SEED_MOCK_REAL,
+    Params,
+    Trajectory,
+    preset,
+    replace,
+    shape_mean,
+    simulate,
+    steady_state,
+    synthetic_session,
+)
 
 __all__ = ["make_figures", "FIGURES", "figure_params", "smoothness_sweep"]
 
@@ -23,6 +33,7 @@ FIGURES = {
     6: ("fig6_sensitivity.png", "Sensitivity to drag coefficient, mass and stroke rate"),
     7: ("fig7_multibody_pitch_speed.png", "Multibody surrogate: surge speed, pitch, pitch rate"),
     8: ("fig8_smoothness_sweep.png", "Recovery smoothness sweep in the multibody surrogate"),
+    9: ("fig9_synthetic_vs_mock_real_imu.png", "Hull IMU, synthetic and with mock-real errors"),
 }
 
 # run_all.py's overrides of the listing defaults for the paper figures (seed preset only).
@@ -97,12 +108,14 @@ def save_figure(fig, path: Path) -> None:
 
 
 def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
-    """Regenerate figures 1–8 as PNGs in ``out_dir``; returns their paths.
+    """Regenerate figures 1–9 as PNGs in ``out_dir``; returns their paths.
 
     Transients use the listing's settings (baseline 20 s at dt = 2 ms, multibody 18 s at
     dt = 4 ms, the first 35 % discarded in the steady-segment plots); the sweeps use the
     periodic steady state instead of the listing's short transients, so they show the limit
-    cycle rather than a partly settled start.
+    cycle rather than a partly settled start. Figure 9 is the multibody model's hull IMU
+    from rest, clean and with the paper's mock-real bias, drift and noise (PRNG key 7, as the
+    listing's ``_mock_real_imu(seed=7)``).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,6 +132,7 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
         6: lambda: _sensitivity_figure(pb),
         7: lambda: _multibody_figure(simulate(pm, 18.0, 4e-3, model="multibody"), name),
         8: lambda: _smoothness_figure(pm),
+        9: lambda: _imu_figure(pm, name),
     }
     paths = []
     for k, figure in draw.items():
@@ -245,6 +259,33 @@ def _multibody_figure(mb: Trajectory, name: str):
     axs[1].plot(tm[sl], np.degrees(np.asarray(mb.omega)[sl]), label=r"pitch rate (deg/s)")
     axs[1].set(xlabel="time (s)")
     axs[1].legend()
+    return fig
+
+
+def _imu_figure(pm: Params, name: str):
+    """Figure 9: surge acceleration, vertical acceleration and pitch rate of a hull IMU, the
+    simulator's clean signal against the same with mock-real errors, over 12 s after the
+    start-up, with the simulator's recovery windows (finish to catch) shaded: the windows the
+    recovery features are computed over."""
+    seconds = 20.0
+    pm = replace(pm, recovery_shape="blend")
+    clean = synthetic_session(None, pm, seconds, None)
+    real = synthetic_session(jax.random.key(7), pm, seconds, SEED_MOCK_REAL)
+    t = np.asarray(clean["t"])
+    sl = t >= seconds - 12.0
+    period = 60.0 / float(pm.stroke_rate_spm)
+    fig, axs = _pyplot().subplots(3, 1, sharex=True, figsize=(7.2, 7.5))
+    rows = (("ax", "ax (m/s$^2$)"), ("az", "az (m/s$^2$)"), ("gy", "gy (rad/s)"))
+    for ax, (ch, label) in zip(axs, rows, strict=True):
+        ax.plot(t[sl], np.asarray(real[ch])[sl], lw=0.8, label="mock real")
+        ax.plot(t[sl], np.asarray(clean[ch])[sl], lw=1.2, label="synthetic")
+        ax.set(ylabel=label)
+        for k in range(int(t[sl][0] // period), int(t[-1] // period) + 1):
+            finish = (k + float(pm.drive_fraction)) * period
+            ax.axvspan(max(finish, t[sl][0]), min((k + 1) * period, t[-1]), color="0.9", lw=0)
+    axs[0].legend(loc="upper right")
+    axs[0].set(title=f"Synthetic vs mock-real hull IMU ({name}), recovery shaded")
+    axs[-1].set(xlabel="time (s)")
     return fig
 
 
