@@ -664,9 +664,10 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
-def _fit_inputs(paths: list[str], out: Path, columns):
+def _fit_inputs(paths: list[str], out: Path, columns, skip_start: float = 0.0):
     """A features table from the inputs: feature tables as they are (athlete ids as text,
-    ``columns`` checked to be numbers), sensor files analysed."""
+    ``columns`` checked to be numbers), sensor files analysed (``skip_start``: as
+    ``analyze --skip-start``)."""
     import pandas as pd
 
     from .infer import check_table
@@ -708,8 +709,13 @@ def _fit_inputs(paths: list[str], out: Path, columns):
                     table = head
                 table = check_table(table, columns, str(f))
         if table is None:
-            table, report = analyze_file(f)
-            print(f"analysed {f}: {report['strokes']} strokes", file=sys.stderr)
+            table, report = analyze_file(f, skip_start=skip_start)
+            skipped = report.get("skipped_at_start")
+            print(
+                f"analysed {f}: {report['strokes']} strokes"
+                + (f" ({skipped} at the start skipped)" if skipped is not None else ""),
+                file=sys.stderr,
+            )
         frames.append(table)
     if not frames:
         raise InputError("no input files", fix="give a features table, sensor files or a folder")
@@ -750,7 +756,9 @@ def _cmd_fit(args) -> int:
 
     out = check_writable(args.out, args.force, (".nc",))
     spec = load_model_spec(args.model)
-    table, source = _fit_inputs(args.inputs, out, ["stroke_rate_spm", *spec.features])
+    table, source = _fit_inputs(
+        args.inputs, out, ["stroke_rate_spm", *spec.features], args.skip_start
+    )
     if args.holdout_every:
         from .infer import cohort_data
 
@@ -1398,6 +1406,14 @@ def _add_fit(sub) -> None:
     fp.add_argument("--warmup", type=_int_at_least(0), default=FIT_DRAWS)
     fp.add_argument(
         "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
+    )
+    fp.add_argument(
+        "--skip-start",
+        type=_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help="sensor files given as inputs: drop each file's strokes in its first SECONDS, as "
+        "`analyze --skip-start` (features tables are taken as they are)",
     )
     fp.add_argument(
         "--target-accept",

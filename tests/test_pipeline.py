@@ -387,3 +387,11 @@ def test_skip_start_drops_the_strokes_of_each_files_first_seconds(tmp_path, caps
     with pytest.raises(SystemExit) as exc:
         main(["analyze", *files, "--skip-start", "-1", "--out", str(tmp_path / "x.csv")])
     assert exc.value.code == 2
+    capsys.readouterr()
+    # `fit` given sensor files analyses them with the same option, before any sampling
+    model = Path(__file__).resolve().parents[1] / "models" / "seed_hull_imu.toml"
+    fit = ["fit", *files, "--model", str(model), "--out", str(tmp_path / "p.nc")]
+    assert main([*fit, "--skip-start", "1e4"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "no stroke starts after the first 10000 s" in line and "A01.parquet" in line
+    assert not (tmp_path / "p.nc").exists()
