@@ -183,7 +183,7 @@ def _cmd_figures(args) -> int:
                 fix="pass --force to overwrite them",
             )
     _check_outputs_in(out, [n for n, _ in FIGURES.values()], args.force)
-    for path in make_figures(out, args.preset):
+    for path in make_figures(out, args.preset, quick=args.quick):
         print(path)
     return 0
 
@@ -368,7 +368,7 @@ def _demo_figures(out: Path, data: Path, quick: bool) -> None:
     from .report import make_figures
 
     for name, folder in zip(("seed", "8+"), _DEMO_FIGURES, strict=True):
-        paths = make_figures(out / folder, name)
+        paths = make_figures(out / folder, name, quick=quick)
         print(f"[{name}] {len(paths)} figures in {out / folder}")
 
 
@@ -1312,13 +1312,17 @@ def _add_simulate(sub) -> None:
 def _add_figures(sub) -> None:
     f = sub.add_parser(
         "figures",
-        help="regenerate the seed paper's figures 1-9",
-        description="Regenerate the seed paper's simulator figures 1-8 and its synthetic "
-        "vs mock-real IMU figure 9 as PNGs.",
+        help="regenerate the seed paper's figures 1-10",
+        description="Regenerate the seed paper's simulator figures 1-8, its synthetic vs "
+        "mock-real IMU figure 9 and its identification figure 10 (a posterior fit of one "
+        "simulated session, about a minute) as PNGs.",
     )
     f.add_argument("--preset", choices=("seed", "8+", "1x"), default="seed", help=_PRESET_HELP)
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
+    f.add_argument(
+        "--quick", action="store_true", help="figure 10's fit with 50 draws (a smoke test)"
+    )
     f.set_defaults(func=_cmd_figures)
 
 

@@ -122,10 +122,12 @@ def test_unknown_output_format(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_figures_writes_nine_pngs_and_protects_them(tmp_path, capsys):
-    assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 0
+def test_figures_writes_ten_pngs_and_protects_them(tmp_path, capsys):
+    from rowbayes.report import FIGURES
+
+    assert main(["figures", "--preset", "8+", "--out", str(tmp_path), "--quick"]) == 0
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert len(pngs) == 9 and pngs[0].startswith("fig1_")
+    assert len(pngs) == 10 and pngs == sorted(name for name, _ in FIGURES.values())
     for p in tmp_path.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 2

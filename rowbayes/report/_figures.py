@@ -1,4 +1,5 @@
-"""The seed paper's simulator figures 1–8 and its synthetic-IMU figure 9, regenerated."""
+"""The seed paper's simulator figures 1–8, its synthetic-IMU figure 9 and its identification
+figure 10 (now a posterior with intervals), regenerated."""
 
 from __future__ import annotations
 
@@ -34,7 +35,11 @@ FIGURES = {
     7: ("fig7_multibody_pitch_speed.png", "Multibody surrogate: surge speed, pitch, pitch rate"),
     8: ("fig8_smoothness_sweep.png", "Recovery smoothness sweep in the multibody surrogate"),
     9: ("fig9_synthetic_vs_mock_real_imu.png", "Hull IMU, synthetic and with mock-real errors"),
+    10: ("fig10_identification_posterior.png", "Identification as a posterior, against the truth"),
 }
+
+#: The hull-IMU config fitted in figure 10, per preset (``rowbayes/_data/models``).
+SYSID_CONFIGS = {"seed": "seed_hull_imu", "8+": "eight_hull_imu", "1x": "single_hull_imu"}
 
 # run_all.py's overrides of the listing defaults for the paper figures (seed preset only).
 _RUN_ALL = {"F_peak": 3200.0, "beta_a": 2.6, "beta_b": 3.2}
@@ -107,15 +112,17 @@ def save_figure(fig, path: Path) -> None:
     _pyplot().close(fig)
 
 
-def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
-    """Regenerate figures 1–9 as PNGs in ``out_dir``; returns their paths.
+def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = False) -> list[Path]:
+    """Regenerate figures 1–10 as PNGs in ``out_dir``; returns their paths.
 
     Transients use the listing's settings (baseline 20 s at dt = 2 ms, multibody 18 s at
     dt = 4 ms, the first 35 % discarded in the steady-segment plots); the sweeps use the
     periodic steady state instead of the listing's short transients, so they show the limit
     cycle rather than a partly settled start. Figure 9 is the multibody model's hull IMU
     from rest, clean and with the paper's mock-real bias, drift and noise (PRNG key 7, as the
-    listing's ``_mock_real_imu(seed=7)``).
+    listing's ``_mock_real_imu(seed=7)``). Figure 10 fits the preset's hull-IMU config
+    (:data:`SYSID_CONFIGS`) to one such session through the pipeline, 2 NUTS chains of 400
+    draws (``quick``: 50), and shows what it identifies against the truth.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -133,6 +140,7 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed") -> list[Path]:
         7: lambda: _multibody_figure(simulate(pm, 18.0, 4e-3, model="multibody"), name),
         8: lambda: _smoothness_figure(pm),
         9: lambda: _imu_figure(pm, name),
+        10: lambda: _identification_figure(preset_name, pm, name, 50 if quick else 400),
     }
     paths = []
     for k, figure in draw.items():
@@ -286,6 +294,63 @@ def _imu_figure(pm: Params, name: str):
     axs[0].legend(loc="upper right")
     axs[0].set(title=f"Synthetic vs mock-real hull IMU ({name}), recovery shaded")
     axs[-1].set(xlabel="time (s)")
+    return fig
+
+
+def _identification_figure(preset_name: str, pm: Params, name: str, draws: int):
+    """Figure 10: the seed's system identification as a posterior. One 40 s session of the
+    multibody model (mock-real IMU, through the pipeline) fitted with the preset's hull-IMU
+    config: per stroke, the measured recovery pitch-rate RMS against the posterior predictive
+    90 % band; and the posterior of α, β and the recovery blend against their prior, the truth
+    marked, each titled with its verdict: α and β stay the prior's, the blend is measured."""
+    from importlib.resources import as_file, files
+
+    import pandas as pd
+
+    from ..infer import fit_table, load_model_spec
+    from ..study import simulated_cohort
+
+    truth = pd.DataFrame(
+        {
+            "alpha": [float(pm.alpha)],
+            "beta": [float(pm.beta)],
+            "recovery_blend": [float(pm.recovery_blend)],
+            "drive_fraction": [float(pm.drive_fraction)],
+            "thrust_scale": [1.0],
+            "stroke_rate_spm": [float(pm.stroke_rate_spm)],
+        },
+        index=pd.Index(["A01"], name="athlete_id"),
+    )
+    table = simulated_cohort(preset_name, truth, seconds=40.0, seed=7)
+    with as_file(files("rowbayes") / "_data" / "models") as models:
+        spec = load_model_spec(models / f"{SYSID_CONFIGS[preset_name]}.toml")
+    fit = fit_table(table, spec, chains=2, draws=draws, warmup=draws, seed=0, progress=False)
+    tree, summary = fit.tree, fit.summary.set_index(["parameter", "athlete"])
+    fig, axs = _pyplot().subplots(2, 2, figsize=(8.4, 6.4))
+    feature = "recovery_pitch_rate_rms"
+    j = list(spec.features).index(feature) if feature in spec.features else 0
+    feature = spec.features[j]
+    ppc = np.asarray(tree["posterior_predictive"]["obs"])[..., j]
+    lo, hi = np.nanquantile(ppc.reshape(-1, ppc.shape[-1]), [0.05, 0.95], axis=0)
+    observed = np.asarray(tree["observed_data"]["obs"])[:, j]
+    k = np.arange(observed.size)
+    axs[0, 0].fill_between(k, lo, hi, alpha=0.3, label="posterior predictive 90 %")
+    axs[0, 0].plot(k, observed, "o", ms=3, label="measured")
+    axs[0, 0].set(xlabel="stroke", ylabel=feature, title=f"Fit to one session ({name})")
+    axs[0, 0].legend(fontsize=8)
+    for ax, p in zip((axs[0, 1], axs[1, 0], axs[1, 1]), ("alpha", "beta", "recovery_blend"),
+                     strict=True):  # fmt: skip
+        post = np.ravel(tree["posterior"][p].values)
+        prior = np.ravel(tree["prior"][p].values)
+        log = p != "recovery_blend"
+        x = (np.log(post), np.log(prior)) if log else (post, prior)
+        bins = np.histogram_bin_edges(np.concatenate(x), 40)
+        ax.hist(x[1], bins, density=True, alpha=0.4, label="prior")
+        ax.hist(x[0], bins, density=True, alpha=0.6, label="posterior")
+        ax.axvline(np.log(truth[p].iloc[0]) if log else truth[p].iloc[0], c="k", label="truth")
+        verdict = summary.loc[(p, "A01"), "verdict"]
+        ax.set(xlabel=f"log {p}" if log else p, title=f"{p}: {verdict}")
+    axs[0, 1].legend(fontsize=8)
     return fig
 
 

@@ -77,6 +77,5 @@ def simulated_cohort(
             imu = synthetic_session(jax.random.key(seed + k), p, transient + seconds, corruption)
             path = Path(tmp) / f"{athlete}_session.csv"
             pd.DataFrame(imu).to_csv(path, index=False)
-            df, _ = analyze_file(path)
-            frames.append(df[df.t_start >= transient])
+            frames.append(analyze_file(path, skip_start=transient)[0])
     return pd.concat(frames, ignore_index=True)
