@@ -1129,6 +1129,19 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _add_skip_start(parser, prefix: str = "") -> None:
+    """``--skip-start SECONDS``, one definition for ``analyze`` and ``fit``."""
+    parser.add_argument(
+        "--skip-start",
+        type=_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help=f"{prefix}drop each file's strokes that start in its first SECONDS (a start from "
+        "rest or a warm-up, whose strokes are not the steady rowing the models describe; "
+        "default 0)",
+    )
+
+
 def _holdout(text: str) -> int:
     value = _int_at_least(0)(text)
     if value == 1:
@@ -1380,14 +1393,7 @@ def _add_analyze(sub) -> None:
         help="Quiske files: a damaged curve is an error (raise, the default) or leaves that "
         "stroke's curve features empty (nan)",
     )
-    a.add_argument(
-        "--skip-start",
-        type=_seconds,
-        default=0.0,
-        metavar="SECONDS",
-        help="drop each file's strokes that start in its first SECONDS (a start from rest or "
-        "a warm-up, whose strokes are not the steady rowing the models describe; default 0)",
-    )
+    _add_skip_start(a)
     _add_output(a)
     a.set_defaults(func=_cmd_analyze)
 
@@ -1411,14 +1417,7 @@ def _add_fit(sub) -> None:
     fp.add_argument(
         "--seed", type=int, default=0, metavar="PRNG_SEED", help="PRNG seed of the fit (default 0)"
     )
-    fp.add_argument(
-        "--skip-start",
-        type=_seconds,
-        default=0.0,
-        metavar="SECONDS",
-        help="sensor files given as inputs: drop each file's strokes in its first SECONDS, as "
-        "`analyze --skip-start` (features tables are taken as they are)",
-    )
+    _add_skip_start(fp, "sensor files given as inputs (features tables are taken as they are): ")
     fp.add_argument(
         "--target-accept",
         type=_open_unit_interval,
