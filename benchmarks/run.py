@@ -282,10 +282,10 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws + 200 warmup: the gate passed for 8 of 8 PRNG seeds (0-7); at 4 x 600 in 6 of 8
-    # (R-hat 1.0103 and 1.0105), and with 150 warmup in 5 of 6 (benchmarks/LOG.md).
+    # 4 x 700 draws + 300 warmup: the gate passed for PRNG seeds 0-2 with the low-rank mass and
+    # the centred blend; with 200 warmup in 1 of 2, at 4 x 500 in 2 of 4 (benchmarks/LOG.md).
     quick = cfg.min_time < 1.0
-    draws, warmup = (100, 100) if quick else (700, 200)
+    draws, warmup = (100, 100) if quick else (700, 300)
     prng_seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
     runs = []
     for s in prng_seeds:
@@ -377,8 +377,12 @@ def measure_boat_fits(cfg: Config) -> str:
     from rowbayes.infer import fit_table, load_model_spec
     from rowbayes.study import draw_cohort, simulated_cohort
 
+    from rowbayes.cli import FIT_DRAWS
+
     quick = cfg.min_time < 1.0
-    draws, warmup = (100, 100) if quick else (500, 500)
+    # `rowbayes fit`'s defaults: what a user's fit gets (at 4 x 500 the 8+'s thrust-scale spread
+    # had bulk ESS 360, under the gate's 400)
+    draws = warmup = 100 if quick else FIT_DRAWS
     out = []
     for preset, config in (("8+", "eight_hull_imu"), ("1x", "single_hull_imu")):
         truth = draw_cohort(preset, 12, seed=3)

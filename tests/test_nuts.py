@@ -48,15 +48,36 @@ def test_adaptation_windows_are_contiguous_and_leave_a_final_buffer(warmup):
 
 @pytest.mark.parametrize("chains", [2, 8])  # 2: parallel on the 4 test devices; 8: vectorized
 def test_pooled_mass_is_exact_for_a_gaussian(chains):
-    """For a Gaussian, ∇U = (x − μ)/σ², so √(Var x / Var ∇U) = σ² for any draws: the adapted
-    inverse mass is Stan's regularisation of σ² with n = chains × the last window's length,
-    which checks that every chain's draws were pooled."""
+    """For a Gaussian, ∇U = (x − μ)/σ², so √(Var x / Var ∇U) = σ² for any draws, and the
+    scaled draws and gradients have equal covariances, so the low-rank correction is the
+    identity: the adapted inverse mass is diag(σ²) to rounding."""
     res = sample_nuts(
         gaussian_potential, far_starts(chains), jax.random.key(0), warmup=300, draws=50
     )
-    n = chains * (250 - 150)  # the last window of a 300-iteration warmup
-    expected = n / (n + 5) * SIGMA**2 + 1e-3 * 5 / (n + 5)
-    np.testing.assert_allclose(res.inverse_mass, expected, rtol=1e-9)
+    np.testing.assert_allclose(res.inverse_mass, np.diag(SIGMA**2), rtol=1e-9, atol=1e-12)
+
+
+# a Gaussian whose coordinates move together: eigenvalues 1 + 7ρ and 1 − ρ (7 times) of the
+# correlation, 82 to 1 apart, which a diagonal mass cannot undo
+RHO, SCALE = 0.9, np.array([0.1, 0.3, 1.0, 3.0, 10.0, 0.5, 2.0, 0.05])
+COV = SCALE[:, None] * ((1 - RHO) * np.eye(8) + RHO) * SCALE[None, :]
+PREC = np.linalg.inv(COV)
+
+
+def correlated_potential(x):
+    return 0.5 * x @ jnp.asarray(PREC) @ x
+
+
+@pytest.mark.parametrize("chains", [2, 8])
+def test_pooled_mass_of_a_correlated_gaussian_is_its_covariance(chains):
+    """With 8 coordinates the low-rank correction (10 directions, from a 20-dimensional
+    subspace of the draws' and gradients' principal directions) spans the whole space, and
+    for a Gaussian its estimate is exact: the geometric mean of the scaled draws' covariance
+    and the inverse of the scaled gradients' is the covariance, for any draws. So the adapted
+    inverse mass is COV (a pooling bug, or a diagonal-only mass, would miss it)."""
+    starts = np.linspace(-3.0, 3.0, chains)[:, None] * SCALE
+    res = sample_nuts(correlated_potential, starts, jax.random.key(4), warmup=300, draws=50)
+    np.testing.assert_allclose(res.inverse_mass, COV, rtol=1e-6, atol=1e-9)
 
 
 def test_draws_of_a_gaussian_match_its_moments():

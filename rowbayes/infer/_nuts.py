@@ -7,12 +7,16 @@ BlackJAX's dual averaging; the one part written here is the mass adaptation:
 * **Step size**, per chain: dual averaging towards the target acceptance probability
   (Hoffman & Gelman 2014), restarted at 10 ε after each mass update; the final step is the
   run's averaged log step, as in Stan.
-* **Diagonal inverse mass**, shared by all chains: at the end of each window, from the
-  window's draws *of every chain together* (a collective over the chain axis), as
-  √(Var[x] / Var[∇U]) per coordinate, U the potential. That is the gradient-informed estimate
-  of Seyboldt's nutpie: exact for a Gaussian (Var x = σ², Var ∇U = 1/σ²) and far less noisy
-  than Var[x] alone from the same draws. Stan's regularisation follows:
-  n/(n + 5) · v + 10⁻³ · 5/(n + 5).
+* **Inverse mass**, shared by all chains: at the end of each window, from the window's draws
+  and gradients *of every chain together* (gathered over the chain axis), BlackJAX's
+  ``fisher_score_low_rank``: the diagonal √(Var[x] / Var[∇U]) of Seyboldt's nutpie (exact
+  for a Gaussian, far less noisy than Var[x] alone), times a low-rank correction along the
+  few directions where the scaled draws and gradients say the posterior is much wider or
+  narrower than the diagonal allows (Seyboldt 2026). A hierarchical cohort has such
+  directions: with the cohort-wide offsets integrated out, every athlete's parameter and
+  its population location can move together, and a diagonal mass makes NUTS crawl along
+  that line (the seed cohort's drive fraction: bulk ESS 32 in 2800 draws). Where no
+  direction stands out the correction is the identity and the mass is diagonal.
 * **Windows** (:func:`adaptation_windows`) start at the first iteration and double in length
   (10, 20, 40, …), the last one running to a final buffer of step-size adaptation only.
   Stan's per-chain estimate needs a 75-iteration start buffer and windows of 25 and 50 draws
@@ -29,17 +33,20 @@ gradient inside it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
+from blackjax.adaptation.metric_estimators import fisher_score_low_rank
 from blackjax.adaptation.step_size import (
     DualAveragingAdaptationState,
     dual_averaging_adaptation,
 )
 from blackjax.mcmc.hmc import HMCState
+from blackjax.mcmc.metrics import LowRankInverseMassMatrix
 from jax import lax
 
 __all__ = [
@@ -54,6 +61,7 @@ CHAIN_AXIS = "chain"  # the axis name nuts_chain pools its mass estimate over
 _FIRST_WINDOW = 10  # draws per chain in the first mass window
 _FINAL_BUFFER = 50  # warmup iterations after the last mass update (step size only)
 _MIN_WARMUP = 20  # shorter warmups adapt the step size only
+MAX_RANK = 10  # directions of the mass's low-rank correction (nutpie's default)
 
 
 def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
@@ -80,36 +88,32 @@ def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
 
 
 class Tuning(NamedTuple):
-    """The kernel's parameters during warmup: ``step_size`` [], ``inverse_mass`` [dim] (the
-    diagonal, shared by the chains) and the step size's dual-averaging state."""
+    """The kernel's parameters during warmup: ``step_size`` [], ``inverse_mass`` (diagonal
+    scale [dim], low-rank directions [dim, MAX_RANK] and their eigenvalues [MAX_RANK], shared
+    by the chains) and the step size's dual-averaging state."""
 
     step_size: jax.Array
-    inverse_mass: jax.Array
+    inverse_mass: LowRankInverseMassMatrix
     dual: DualAveragingAdaptationState
 
 
-class Moments(NamedTuple):
-    """Welford moments of one chain's draws in the current mass window: ``n`` draws, and the
-    running mean and sum of squared deviations of the position and of ∇ log p (= −∇U)."""
+class Window(NamedTuple):
+    """One chain's draws ``x`` and gradients of log p ``g`` [slot, dim] in the current mass
+    window (slot = iteration - the window's start)."""
 
-    n: jax.Array
-    mean_x: jax.Array
-    m2_x: jax.Array
-    mean_g: jax.Array
-    m2_g: jax.Array
+    x: jax.Array
+    g: jax.Array
 
     @classmethod
-    def zeros(cls, dim: int) -> Moments:
-        z = jnp.zeros(dim)
-        return cls(jnp.zeros(()), z, z, z, z)
+    def zeros(cls, slots: int, dim: int, dtype) -> Window:
+        z = jnp.zeros((slots, dim), dtype)
+        return cls(z, z)
 
-    def add(self, x: jax.Array, g: jax.Array) -> Moments:
-        n = self.n + 1.0
-        dx, dg = x - self.mean_x, g - self.mean_g
-        mean_x, mean_g = self.mean_x + dx / n, self.mean_g + dg / n
-        return Moments(
-            n, mean_x, self.m2_x + dx * (x - mean_x), mean_g, self.m2_g + dg * (g - mean_g)
-        )
+
+def _identity_mass(dim: int, dtype) -> LowRankInverseMassMatrix:
+    return LowRankInverseMassMatrix(
+        jnp.ones(dim, dtype), jnp.zeros((dim, MAX_RANK), dtype), jnp.ones(MAX_RANK, dtype)
+    )
 
 
 class ChainState(NamedTuple):
@@ -117,24 +121,30 @@ class ChainState(NamedTuple):
 
     hmc: HMCState
     tuning: Tuning
-    moments: Moments
+    window: Window
 
 
 class Schedule(NamedTuple):
-    """Per iteration [warmup + draws]: ``collect``, the draw enters the current mass window;
-    ``update``, the window ends with this draw (the mass is re-estimated after it)."""
+    """Per iteration [warmup + draws]: ``collect``, the draw enters the current mass window
+    at ``slot``; ``update``, the window ends with this draw (the mass is re-estimated after
+    it) and ``window`` is its index in :func:`adaptation_windows`."""
 
     collect: jax.Array
     update: jax.Array
+    slot: jax.Array
+    window: jax.Array
 
     @classmethod
     def make(cls, warmup: int, draws: int) -> Schedule:
-        collect = np.zeros(warmup + draws, bool)
-        update = np.zeros(warmup + draws, bool)
-        for a, b in adaptation_windows(warmup):
+        n = warmup + draws
+        collect, update = np.zeros(n, bool), np.zeros(n, bool)
+        slot, window = np.zeros(n, np.int32), np.zeros(n, np.int32)
+        for k, (a, b) in enumerate(adaptation_windows(warmup)):
             collect[a:b] = True
             update[b - 1] = True
-        return cls(jnp.asarray(collect), jnp.asarray(update))
+            slot[a:b] = np.arange(b - a)
+            window[a:b] = k
+        return cls(*map(jnp.asarray, (collect, update, slot, window)))
 
 
 @dataclass(frozen=True)
@@ -144,7 +154,8 @@ class NutsDraws:
     ``z``: flat unconstrained draws [chain, draw, dim]; ``stats``: per transition
     [chain, draw]: ``n_steps`` (leapfrog steps), ``diverging``, ``energy`` (the Hamiltonian,
     for BFMI), ``acceptance_rate`` (the tree's mean Metropolis acceptance) and ``step_size``;
-    ``inverse_mass``: the adapted diagonal inverse mass [dim], shared by the chains;
+    ``inverse_mass``: the adapted inverse mass as a dense matrix [dim, dim], shared by the
+chains;
     ``values``: ``values(z)`` of every draw [chain, draw, ...] when :func:`sample_nuts` was
     given a ``values`` function, else None.
     """
@@ -204,7 +215,15 @@ def sample_nuts(
     finally:
         if bar is not None:
             bar.close()
-    return NutsDraws(out["z"], out["stats"], out["inverse_mass"][0], out.get("values"))
+    mass = jax.tree.map(lambda a: a[0], out["inverse_mass"])
+    return NutsDraws(out["z"], out["stats"], dense_inverse_mass(mass), out.get("values"))
+
+
+def dense_inverse_mass(m: LowRankInverseMassMatrix) -> np.ndarray:
+    """diag(σ) (I + U (Λ − 1) Uᵀ) diag(σ) [dim, dim] of a low-rank inverse mass."""
+    sigma, u, lam = (np.asarray(a) for a in m)
+    inner = np.eye(len(sigma)) + (u * (lam - 1.0)) @ u.T
+    return sigma[:, None] * inner * sigma[None, :]
 
 
 def nuts_chain(
@@ -246,30 +265,39 @@ def nuts_chain(
             out["values"] = values(state.position)
         return out
 
+    windows = adaptation_windows(warmup)
+    slots = max((b - a for a, b in windows), default=1)
+    # one estimator per window length: its draws are a static slice of the buffer
+    estimators = [partial(_pooled_inverse_mass, b - a) for a, b in windows]
+
     def adapt(i, chain: ChainState, acceptance_rate) -> ChainState:
         """One warmup iteration's adaptation of the step size and, at the end of a window,
         of the inverse mass."""
-        tuning, moments = chain.tuning, chain.moments
+        tuning, window = chain.tuning, chain.window
         dual = dual_update(tuning.dual, acceptance_rate)
         step_size = jnp.where(i == warmup - 1, dual_final(dual), jnp.exp(dual.log_step_size))
         finfo = jnp.finfo(step_size.dtype)
         step_size = jnp.clip(step_size, finfo.tiny, finfo.max)
-        moments = jax.tree.map(
-            lambda new, old: jnp.where(schedule.collect[i], new, old),
-            moments.add(chain.hmc.position, chain.hmc.logdensity_grad),
-            moments,
+        slot = schedule.slot[i]
+        window = jax.tree.map(
+            lambda buf, v: jnp.where(schedule.collect[i], buf.at[slot].set(v), buf),
+            window,
+            Window(chain.hmc.position, chain.hmc.logdensity_grad),
         )
         # the predicate is the same on every chain, so the collective runs on all or none
         window_ends = schedule.update[i]
-        inverse_mass = lax.cond(
-            window_ends, _pooled_inverse_mass, lambda m, v: v, moments, tuning.inverse_mass
-        )
-        # a new window and, for the new mass, a new step-size search
-        moments = jax.tree.map(
-            lambda z, m: jnp.where(window_ends, z, m), Moments.zeros(dim), moments
-        )
+        inverse_mass = tuning.inverse_mass
+        if estimators:
+            inverse_mass = lax.cond(
+                window_ends,
+                lambda w, m: lax.switch(schedule.window[i], estimators, w, m),
+                lambda w, m: m,
+                window,
+                inverse_mass,
+            )
+        # for the new mass, a new step-size search
         dual = jax.tree.map(lambda d0, d: jnp.where(window_ends, d0, d), dual_init(step_size), dual)
-        return ChainState(chain.hmc, Tuning(step_size, inverse_mass, dual), moments)
+        return ChainState(chain.hmc, Tuning(step_size, inverse_mass, dual), window)
 
     def chain(key, x0):
         # The start's log density and gradient are evaluated at the first iteration, inside
@@ -279,8 +307,8 @@ def nuts_chain(
         step0 = jnp.ones((), x0.dtype)
         start = ChainState(
             HMCState(x0, jnp.full((), jnp.nan, x0.dtype), jnp.full_like(x0, jnp.nan)),
-            Tuning(step0, jnp.ones(dim, x0.dtype), dual_init(step0)),
-            Moments.zeros(dim),
+            Tuning(step0, _identity_mass(dim, x0.dtype), dual_init(step0)),
+            Window.zeros(slots, dim, x0.dtype),
         )
         dtype = x0.dtype
         stats = {
@@ -333,22 +361,19 @@ def nuts_chain(
     return chain
 
 
-def _pooled_inverse_mass(moments: Moments, previous):
-    """√(Var[x] / Var[∇U]) per coordinate over the window's draws of all chains, regularised
-    as Stan does; coordinates whose draws or gradients did not vary keep ``previous``."""
-    total = lax.psum(moments.n, CHAIN_AXIS)
-
-    def pooled_var(mean, m2):  # Chan et al.'s combination of per-chain moments
-        grand = lax.psum(moments.n * mean, CHAIN_AXIS) / total
-        spread = lax.psum(m2, CHAIN_AXIS) + lax.psum(moments.n * (mean - grand) ** 2, CHAIN_AXIS)
-        return spread / (total - 1.0)
-
-    vx = pooled_var(moments.mean_x, moments.m2_x)
-    vg = pooled_var(moments.mean_g, moments.m2_g)
-    ok = (vx > 0) & (vg > 0) & jnp.isfinite(vx) & jnp.isfinite(vg)
-    estimate = jnp.sqrt(jnp.where(ok, vx, 1.0) / jnp.where(ok, vg, 1.0))
-    regularised = (total / (total + 5.0)) * estimate + 1e-3 * (5.0 / (total + 5.0))
-    return jnp.where(ok, regularised, previous)
+def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMassMatrix):
+    """The low-rank inverse mass from the first ``length`` slots of every chain's window
+    (gathered over the chain axis); ``previous`` where the estimate is not finite or a
+    coordinate's draws or gradients did not vary."""
+    x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, window.x.shape[-1])
+    g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, window.g.shape[-1])
+    new = fisher_score_low_rank(x, g, MAX_RANK)
+    ok = (
+        jnp.all(jnp.var(x, axis=0) > 0)
+        & jnp.all(jnp.var(g, axis=0) > 0)
+        & jnp.all(jnp.array([jnp.all(jnp.isfinite(a)) for a in new]))
+    )
+    return jax.tree.map(lambda n, p: jnp.where(ok, n, p), new, previous)
 
 
 # -- progress ------------------------------------------------------------------------------
