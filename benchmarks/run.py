@@ -374,10 +374,9 @@ def measure_boat_fits(cfg: Config) -> str:
     """Real boats end to end (issue 23): for the 8+ and the 1x, 12 athletes of the simulator's
     own (rowbayes.study.draw_cohort) through field-corrupted hull IMU and the pipeline
     (~30 strokes each), fitted with the shipped hull-IMU config: time, gate and coverage."""
+    from rowbayes.cli import FIT_DRAWS
     from rowbayes.infer import fit_table, load_model_spec
     from rowbayes.study import draw_cohort, simulated_cohort
-
-    from rowbayes.cli import FIT_DRAWS
 
     quick = cfg.min_time < 1.0
     # `rowbayes fit`'s defaults: what a user's fit gets (at 4 x 500 the 8+'s thrust-scale spread
