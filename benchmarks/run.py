@@ -282,10 +282,12 @@ def measure_cohort_fit(cfg: Config) -> str:
     table = pd.read_csv(root / "data" / "seed_cohort_features.csv")
     truth = pd.read_csv(root / "data" / "seed_cohort_truth.csv").set_index("athlete_id")
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
-    # 4 x 700 draws + 300 warmup: the gate passed for PRNG seeds 0-2 with the low-rank mass and
-    # the centred blend; with 200 warmup in 1 of 2, at 4 x 500 in 2 of 4 (benchmarks/LOG.md).
+    from rowbayes.cli import FIT_DRAWS
+
+    # `rowbayes fit`'s defaults: at 4 x 700 (+300 warmup) the gate passed for 1 of 3 PRNG seeds
+    # (the blend's spread: bulk ESS 298-434), benchmarks/LOG.md
     quick = cfg.min_time < 1.0
-    draws, warmup = (100, 100) if quick else (700, 300)
+    draws = warmup = 100 if quick else FIT_DRAWS
     prng_seeds = (0,) if quick else (0, 1, 2)  # the gate's verdict varies between runs: show it
     runs = []
     for s in prng_seeds:

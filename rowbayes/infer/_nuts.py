@@ -364,10 +364,16 @@ def nuts_chain(
 def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMassMatrix):
     """The low-rank inverse mass from the first ``length`` slots of every chain's window
     (gathered over the chain axis); ``previous`` where the estimate is not finite or a
-    coordinate's draws or gradients did not vary."""
-    x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, window.x.shape[-1])
-    g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, window.g.shape[-1])
+    coordinate's draws or gradients did not vary.
+
+    With fewer than 2 × dim pooled draws only the diagonal is kept (the support BlackJAX
+    names for the estimate): from fewer, the draws' principal directions are mostly noise."""
+    dim = window.x.shape[-1]
+    x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, dim)
+    g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, dim)
     new = fisher_score_low_rank(x, g, MAX_RANK)
+    if x.shape[0] < 2 * dim:
+        new = new._replace(U=jnp.zeros_like(new.U), lam=jnp.ones_like(new.lam))
     ok = (
         jnp.all(jnp.var(x, axis=0) > 0)
         & jnp.all(jnp.var(g, axis=0) > 0)
