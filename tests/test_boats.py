@@ -20,12 +20,21 @@ ATHLETES = 8
 
 
 @pytest.mark.parametrize(
-    ("preset", "config"), [("8+", "eight_hull_imu"), ("1x", "single_hull_imu")]
+    ("preset", "config", "gps_rate"),
+    [
+        ("8+", "eight_hull_imu", None),
+        ("1x", "single_hull_imu", None),
+        # a logger's 5 Hz GPS speed in the IMU file, through the reader's alignment
+        ("1x", "single_hull_imu_gps", 5.0),
+    ],
 )
-def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config):
+def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config, gps_rate):
     truth = draw_cohort(preset, ATHLETES, seed=3)
-    table = simulated_cohort(preset, truth, seconds=30.0, seed=100)
+    table = simulated_cohort(preset, truth, seconds=30.0, seed=100, gps_rate=gps_rate)
     assert set(table.athlete_id) == set(truth.index)
+    if gps_rate is not None:  # every stroke has its mean speed, near the preset's 5 m/s
+        assert table.gps_speed.notna().all()
+        assert table.gps_speed.between(4.0, 6.0).all()
     spec = load_model_spec(ROOT / "models" / f"{config}.toml")
     fit = fit_table(table, spec, chains=2, draws=300, warmup=300, seed=0, progress=False)
     # the config's own target acceptance (the 8+ fits at 0.9), recorded with the draws

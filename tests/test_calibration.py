@@ -95,10 +95,14 @@ def test_oarlock_power_pins_the_force_level(fits):
 def test_fisher_predicted_sds_agree_with_the_fit(fits):
     """`rowbayes design`'s linearised model, given what the fit learned (noise, offset scales,
     population), predicts each athlete's posterior sd from their own strokes. It leaves out
-    the hyperparameters' and the cohort offsets' uncertainty, so it may predict narrower but
-    not much wider: median predicted / actual in [0.5, 1.25] for the parameters the strokes
-    inform (measured on a 4 x 1000-draw fit: blend 0.63, thrust 0.89, drive fraction 0.66).
-    α and β are left out: there both sides are the population's spread whatever the data."""
+    the hyperparameters' and the cohort offsets' uncertainty: the shift every athlete's value
+    makes together, which is most of the drive fraction's posterior sd here (0.012 of 0.014 in
+    logit). So the prediction may be narrower than the posterior sd but not much wider
+    (median predicted / sd ≤ 1.25), and not much narrower than the sd of an athlete's value
+    about the cohort's mean draw by draw, the part it models (median ≥ 0.8). Measured on a
+    4 x 1000-draw fit: predicted / sd 0.57 (blend), 0.87 (thrust), 0.55 (drive fraction);
+    predicted / sd about the mean 0.97, 1.33, 1.01. α and β are left out: there both sides
+    are the population's spread whatever the data."""
     import numpy as np
 
     from rowbayes.infer import to_sampling
@@ -127,6 +131,8 @@ def test_fisher_predicted_sds_agree_with_the_fit(fits):
     counts = np.array([np.pad(x[:, 1], (0, width - len(x))) for x in per])
     info = design_information(model, u.mean(0), rates, counts)
     predicted = np.sqrt(np.diagonal(posterior_cov(info, model.prior_sd), 0, -2, -1))
-    ratio = dict(zip(model.names, np.median(predicted / u.std(0), axis=0), strict=True))
-    for name in ("recovery_blend", "thrust_scale", "drive_fraction"):
-        assert 0.5 <= ratio[name] <= 1.25, (name, ratio[name])
+    to_sd = np.median(predicted / u.std(0), axis=0)
+    to_relative = np.median(predicted / (u - u.mean(axis=1, keepdims=True)).std(0), axis=0)
+    for name, wide, narrow in zip(model.names, to_sd, to_relative, strict=True):
+        if name in ("recovery_blend", "thrust_scale", "drive_fraction"):
+            assert wide <= 1.25 and narrow >= 0.8, (name, wide, narrow)

@@ -14,7 +14,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..sim import SEED_MOCK_REAL, Corruption, preset, replace, synthetic_session
+from ..sim import (
+    SEED_MOCK_REAL,
+    Corruption,
+    logger_channels,
+    preset,
+    replace,
+    synthetic_session,
+)
 
 __all__ = ["draw_cohort", "simulated_cohort"]
 
@@ -47,6 +54,8 @@ def simulated_cohort(
     transient: float = 20.0,
     corruption: Corruption | None = SEED_MOCK_REAL,
     seed: int = 0,
+    gps_rate: float | None = None,
+    gps_noise: float = 0.1,
 ) -> pd.DataFrame:
     """Features table of one simulated session per athlete of ``truth`` (:func:`draw_cohort`).
 
@@ -54,7 +63,10 @@ def simulated_cohort(
     recovery), ``transient + seconds`` [s] of hull IMU with ``corruption`` (default the seed's
     mock-real noise, None for a clean stream; PRNG key ``seed + k`` for athlete k), written
     as the IMU CSV a logger gives and read by :func:`rowbayes.pipeline.analyze_file`; the
-    strokes of the first ``transient`` seconds are dropped.
+    strokes of the first ``transient`` seconds are dropped. ``gps_rate`` [Hz]: the file also
+    carries a logger's GPS ``speed`` column (:func:`~rowbayes.sim.logger_channels`, white
+    noise of sd ``gps_noise`` [m/s], PRNG key ``seed + 1000 + k``), each update at the IMU row
+    nearest its time, so the table has each stroke's ``gps_speed``.
     """
     import jax
 
@@ -74,8 +86,35 @@ def simulated_cohort(
                 stroke_rate_spm=float(a.stroke_rate_spm),
                 recovery_shape="blend",
             )
-            imu = synthetic_session(jax.random.key(seed + k), p, transient + seconds, corruption)
+            imu, motion = synthetic_session(
+                jax.random.key(seed + k), p, transient + seconds, corruption, return_motion=True
+            )
+            frame = pd.DataFrame(imu)
+            if gps_rate is not None:
+                frame["speed"] = _at_nearest_rows(
+                    np.asarray(frame["t"]),
+                    np.asarray(motion.t),
+                    logger_channels(
+                        jax.random.key(seed + 1000 + k),
+                        motion,
+                        gps_rate=gps_rate,
+                        speed_noise=gps_noise,
+                        power_rate=None,
+                    )["speed"],
+                )
             path = Path(tmp) / f"{athlete}_session.csv"
-            pd.DataFrame(imu).to_csv(path, index=False)
+            frame.to_csv(path, index=False)
             frames.append(analyze_file(path, skip_start=transient)[0])
     return pd.concat(frames, ignore_index=True)
+
+
+def _at_nearest_rows(t_rows: np.ndarray, t_values: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A sparse channel on the grid ``t_values`` (NaN between updates) moved onto rows at times
+    ``t_rows`` (an IMU's, with its jitter and dropped samples): each update at the nearest row,
+    NaN elsewhere."""
+    out = np.full(t_rows.size, np.nan)
+    have = np.isfinite(values)
+    i = np.clip(np.searchsorted(t_rows, t_values[have]), 1, t_rows.size - 1)
+    nearer_left = (t_values[have] - t_rows[i - 1]) < (t_rows[i] - t_values[have])
+    out[np.where(nearer_left, i - 1, i)] = values[have]
+    return out
