@@ -20,21 +20,22 @@ ATHLETES = 8
 
 
 @pytest.mark.parametrize(
-    ("preset", "config", "gps_rate"),
+    ("preset", "config", "logger"),
     [
-        ("8+", "eight_hull_imu", None),
-        ("1x", "single_hull_imu", None),
-        # a logger's 5 Hz GPS speed in the IMU file, through the reader's alignment
-        ("1x", "single_hull_imu_gps", 5.0),
+        ("8+", "eight_hull_imu", {}),
+        ("1x", "single_hull_imu", {}),
+        # a logger's 5 Hz GPS speed and 50 Hz oarlock power in the IMU file, through the
+        # reader's alignment
+        ("1x", "single_hull_imu_gps_power", {"gps_rate": 5.0, "power_rate": 50.0}),
     ],
 )
-def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config, gps_rate):
+def test_hull_imu_fit_recovers_what_it_calls_measured(preset, config, logger):
     truth = draw_cohort(preset, ATHLETES, seed=3)
-    table = simulated_cohort(preset, truth, seconds=30.0, seed=100, gps_rate=gps_rate)
+    table = simulated_cohort(preset, truth, seconds=30.0, seed=100, **logger)
     assert set(table.athlete_id) == set(truth.index)
-    if gps_rate is not None:  # every stroke has its mean speed, near the preset's 5 m/s
-        assert table.gps_speed.notna().all()
+    if logger:  # every stroke has its mean speed (the preset: 5 m/s) and propulsive power
         assert table.gps_speed.between(4.0, 6.0).all()
+        assert table.stroke_power.between(150.0, 700.0).all()
     spec = load_model_spec(ROOT / "models" / f"{config}.toml")
     fit = fit_table(table, spec, chains=2, draws=300, warmup=300, seed=0, progress=False)
     # the config's own target acceptance (the 8+ fits at 0.9), recorded with the draws

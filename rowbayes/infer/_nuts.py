@@ -61,7 +61,7 @@ CHAIN_AXIS = "chain"  # the axis name nuts_chain pools its mass estimate over
 _FIRST_WINDOW = 10  # draws per chain in the first mass window
 _FINAL_BUFFER = 50  # warmup iterations after the last mass update (step size only)
 _MIN_WARMUP = 20  # shorter warmups adapt the step size only
-MAX_RANK = 10  # directions of the mass's low-rank correction (nutpie's default)
+_MAX_RANK = 10  # directions of the mass's low-rank correction (nutpie's default)
 
 
 def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
@@ -89,7 +89,7 @@ def adaptation_windows(warmup: int) -> list[tuple[int, int]]:
 
 class Tuning(NamedTuple):
     """The kernel's parameters during warmup: ``step_size`` [], ``inverse_mass`` (diagonal
-    scale [dim], low-rank directions [dim, MAX_RANK] and their eigenvalues [MAX_RANK], shared
+    scale [dim], low-rank directions [dim, _MAX_RANK] and their eigenvalues [_MAX_RANK], shared
     by the chains) and the step size's dual-averaging state."""
 
     step_size: jax.Array
@@ -112,7 +112,7 @@ class Window(NamedTuple):
 
 def _identity_mass(dim: int, dtype) -> LowRankInverseMassMatrix:
     return LowRankInverseMassMatrix(
-        jnp.ones(dim, dtype), jnp.zeros((dim, MAX_RANK), dtype), jnp.ones(MAX_RANK, dtype)
+        jnp.ones(dim, dtype), jnp.zeros((dim, _MAX_RANK), dtype), jnp.ones(_MAX_RANK, dtype)
     )
 
 
@@ -155,7 +155,7 @@ class NutsDraws:
     [chain, draw]: ``n_steps`` (leapfrog steps), ``diverging``, ``energy`` (the Hamiltonian,
     for BFMI), ``acceptance_rate`` (the tree's mean Metropolis acceptance) and ``step_size``;
     ``inverse_mass``: the adapted inverse mass as a dense matrix [dim, dim], shared by the
-chains;
+    chains;
     ``values``: ``values(z)`` of every draw [chain, draw, ...] when :func:`sample_nuts` was
     given a ``values`` function, else None.
     """
@@ -280,7 +280,7 @@ def nuts_chain(
         step_size = jnp.clip(step_size, finfo.tiny, finfo.max)
         slot = schedule.slot[i]
         window = jax.tree.map(
-            lambda buf, v: jnp.where(schedule.collect[i], buf.at[slot].set(v), buf),
+            lambda buf, v: buf.at[slot].set(jnp.where(schedule.collect[i], v, buf[slot])),
             window,
             Window(chain.hmc.position, chain.hmc.logdensity_grad),
         )
@@ -371,7 +371,7 @@ def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMa
     dim = window.x.shape[-1]
     x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, dim)
     g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, dim)
-    new = fisher_score_low_rank(x, g, MAX_RANK)
+    new = fisher_score_low_rank(x, g, _MAX_RANK)
     if x.shape[0] < 2 * dim:
         new = new._replace(U=jnp.zeros_like(new.U), lam=jnp.ones_like(new.lam))
     ok = (

@@ -56,6 +56,8 @@ def simulated_cohort(
     seed: int = 0,
     gps_rate: float | None = None,
     gps_noise: float = 0.1,
+    power_rate: float | None = None,
+    power_noise: float = 0.02,
 ) -> pd.DataFrame:
     """Features table of one simulated session per athlete of ``truth`` (:func:`draw_cohort`).
 
@@ -63,10 +65,11 @@ def simulated_cohort(
     recovery), ``transient + seconds`` [s] of hull IMU with ``corruption`` (default the seed's
     mock-real noise, None for a clean stream; PRNG key ``seed + k`` for athlete k), written
     as the IMU CSV a logger gives and read by :func:`rowbayes.pipeline.analyze_file`; the
-    strokes of the first ``transient`` seconds are dropped. ``gps_rate`` [Hz]: the file also
-    carries a logger's GPS ``speed`` column (:func:`~rowbayes.sim.logger_channels`, white
-    noise of sd ``gps_noise`` [m/s], PRNG key ``seed + 1000 + k``), each update at the IMU row
-    nearest its time, so the table has each stroke's ``gps_speed``.
+    strokes of the first ``transient`` seconds are dropped. ``gps_rate``, ``power_rate`` [Hz]:
+    the file also carries a logger's GPS ``speed`` and oarlock ``power`` columns
+    (:func:`~rowbayes.sim.logger_channels`: white noise of sd ``gps_noise`` [m/s] and
+    ``power_noise`` [fraction]; PRNG key ``seed + 1000 + k``), each update at the IMU row
+    nearest its time, so the table has each stroke's ``gps_speed`` and ``stroke_power``.
     """
     import jax
 
@@ -90,18 +93,19 @@ def simulated_cohort(
                 jax.random.key(seed + k), p, transient + seconds, corruption, return_motion=True
             )
             frame = pd.DataFrame(imu)
-            if gps_rate is not None:
-                frame["speed"] = _at_nearest_rows(
-                    np.asarray(frame["t"]),
-                    np.asarray(motion.t),
-                    logger_channels(
-                        jax.random.key(seed + 1000 + k),
-                        motion,
-                        gps_rate=gps_rate,
-                        speed_noise=gps_noise,
-                        power_rate=None,
-                    )["speed"],
+            if gps_rate is not None or power_rate is not None:
+                logger = logger_channels(
+                    jax.random.key(seed + 1000 + k),
+                    motion,
+                    gps_rate=gps_rate,
+                    speed_noise=gps_noise,
+                    power_rate=power_rate,
+                    power_noise=power_noise,
                 )
+                for name, column in logger.items():
+                    frame[name] = _at_nearest_rows(
+                        np.asarray(frame["t"]), np.asarray(motion.t), column
+                    )
             path = Path(tmp) / f"{athlete}_session.csv"
             frame.to_csv(path, index=False)
             frames.append(analyze_file(path, skip_start=transient)[0])
