@@ -40,7 +40,10 @@ import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
-from blackjax.adaptation.metric_estimators import fisher_score_low_rank
+from blackjax.adaptation.metric_estimators import (
+    fisher_score_diagonal,
+    fisher_score_low_rank,
+)
 from blackjax.adaptation.step_size import (
     DualAveragingAdaptationState,
     dual_averaging_adaptation,
@@ -371,9 +374,14 @@ def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMa
     dim = window.x.shape[-1]
     x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, dim)
     g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, dim)
-    new = fisher_score_low_rank(x, g, _MAX_RANK)
-    if x.shape[0] < 2 * dim:
-        new = new._replace(U=jnp.zeros_like(new.U), lam=jnp.ones_like(new.lam))
+    if x.shape[0] >= 2 * dim:
+        new = fisher_score_low_rank(x, g, _MAX_RANK)
+    else:  # the same diagonal, without the decompositions it would discard
+        new = previous._replace(
+            sigma=jnp.sqrt(fisher_score_diagonal(x, g)),
+            U=jnp.zeros_like(previous.U),
+            lam=jnp.ones_like(previous.lam),
+        )
     ok = (
         jnp.all(jnp.var(x, axis=0) > 0)
         & jnp.all(jnp.var(g, axis=0) > 0)
