@@ -541,6 +541,66 @@ def measure_lineup(cfg: Config) -> str:
     )
 
 
+SEATRACE_BOAT = "4-"  # the example's crews: four sweep seats (no 4+ class: no coxswain)
+
+
+def measure_seatrace(cfg: Config) -> str:
+    """``rowbayes seatrace`` on the shipped example (16 athletes, 12 pieces of four 4-seat
+    sweep boats, per side): the additive model (NUTS, 4 chains x 1000 draws + 1000 warmup),
+    the joint model with a 16-athlete IMU posterior (synthetic, 4 x 1000 draws in the seed
+    hull-IMU fit's layout, α and β at their prior: what hull IMU leaves them) from the crew
+    simulation to the closed-form fit, and the planner's next piece, each wall time incl.
+    compile; beside them the coaches' two-swaps matrix method (point answer)."""
+    import pandas as pd
+
+    from rowbayes.decide import effect_prior, fit_seatrace, matrix_method, plan_seatrace
+    from rowbayes.io import read_pieces
+
+    samples = REPO / "data"
+    sides_table = pd.read_csv(samples / "seatrace_example_sides.csv", dtype=str)
+    sides = dict(zip(sides_table.athlete_id, sides_table.side, strict=True))
+    pieces = read_pieces(samples / "seatrace_example.csv", squad=sides)
+    truth = pd.read_csv(samples / "seatrace_example_truth.csv", dtype={"athlete_id": str})
+    tree = _rank_posterior(len(pieces.athletes), RANK_CHAINS, RANK_DRAWS)
+    post = tree["posterior"].to_dataset().assign_coords(athlete=list(pieces.athletes))
+    tree["posterior"] = post
+    tree["identifiability"] = (
+        tree["identifiability"].to_dataset().assign_coords(athlete=list(pieces.athletes))
+    )
+    jax.clear_caches()
+    t0 = time.perf_counter()
+    additive = fit_seatrace(pieces)
+    t_add = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    prior = effect_prior(tree, pieces.athletes, boat=SEATRACE_BOAT)
+    joint = fit_seatrace(pieces, prior=prior)
+    t_joint = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    plan_seatrace(additive, pieces, sides, top_k=2, pieces_ahead=1)
+    t_plan = time.perf_counter() - t0
+    classic = time_call(lambda: matrix_method(pieces), cfg)
+    e = additive.effect_s.reshape(-1, len(additive.athletes))
+    lo, hi = np.quantile(e, [0.05, 0.95], axis=0)
+    true_s = truth.set_index("athlete_id").effect_s.loc[list(additive.athletes)].to_numpy()
+    covered = int(np.sum((lo <= true_s) & (true_s <= hi)))
+    alone = fit_seatrace(None, prior=prior)
+    sd = {k: f.effect_s.reshape(-1, len(f.athletes)).std(0).mean() for k, f in
+          (("additive", additive), ("joint", joint), ("imu", alone))}  # fmt: skip
+    exact = joint.athlete.shape[0] * joint.athlete.shape[1]
+    gate = "passed" if not additive.problems else "FAILED (" + "; ".join(additive.problems) + ")"
+    return (
+        f"seatrace 16 athletes, 12-piece matrix in {SEATRACE_BOAT} (48 boat-pieces): additive "
+        f"NUTS 4 chains x 1000 draws (+1000 warmup) {t_add:.1f} s incl. compile, gate {gate}, "
+        f"90% intervals cover the truth {covered}/16, mean effect sd {sd['additive']:.2f} s; "
+        f"joint with a 16-athlete IMU posterior (4000 draws; crew simulation + closed form, "
+        f"{exact} exact draws) {t_joint:.1f} s incl. compile, mean effect sd {sd['joint']:.2f} s "
+        f"(the IMU posterior alone {sd['imu']:.2f} s); planner next piece (one swap, "
+        f"P(correct top 2)) {t_plan:.2f} s incl. compile; coaches' two-swaps matrix method "
+        f"{1e3 * classic.best:.2f} ms (point answer, no uncertainty), "
+        f"ratio={classic.best / t_add:.2g} (matrix/additive)"
+    )
+
+
 SBC_REPLICATES = 200
 SBC_PARALLEL_REPLICATES = 16  # processes / Dask: two chunks, one per worker
 SBC_TARGET_S = 600.0  # [s] the in-process study of 200 replicates, compile included
@@ -616,6 +676,7 @@ MEASURES: list[Measure] = [
     Measure("boat_fits", measure_boat_fits),
     Measure("rank", measure_rank),
     Measure("lineup", measure_lineup),
+    Measure("seatrace", measure_seatrace),
     Measure("design_sbc", measure_design_sbc),
 ]
 

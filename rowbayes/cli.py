@@ -964,11 +964,26 @@ def _cmd_seatrace(args) -> int:
     figures = [_SEATRACE_GROUPS[g] + suffix for g in groups for suffix, _ in RANK_FIGURES.values()]
     files = [*_SEATRACE_FILES, *(["plan.csv"] if args.plan else [])]
     _check_outputs_in(out, [*files, *figures], args.force)
-    inputs = [args.pieces, *([args.sides] if args.sides else [])]
+    inputs = [args.pieces, *(f for f in (args.sides, args.posterior) if f)]
     for name in (*files, *figures):
         _distinct_inputs(inputs, out / name)
+    if (args.boat or args.rate) and not args.posterior:
+        raise InputError("--boat and --rate set the joint model's crews", fix="add --posterior")
     sides = _read_sides(args.sides) if args.sides else None
     pieces = read_pieces(args.pieces, squad=sides, squad_source=args.sides)
+    prior = None
+    if args.posterior:
+        from .decide import effect_prior, seat_boat
+
+        boat = seat_boat(pieces, sides, args.boat)
+        prior = effect_prior(
+            _load_posterior(args.posterior),
+            pieces.athletes,
+            boat=boat,
+            rate_spm=args.rate,
+            seed=args.seed,
+            source=args.posterior,
+        )
     contention = None
     if args.contention is not None:  # before the fit: an unknown id fails in a second
         contention = contention_ids(pieces.athletes, args.contention.split(","))
@@ -988,6 +1003,7 @@ def _cmd_seatrace(args) -> int:
         chains=args.chains,
         draws=args.draws,
         warmup=args.warmup,
+        prior=prior,
     )
     out.mkdir(parents=True, exist_ok=True)
     tables = {
@@ -1581,6 +1597,8 @@ def _add_lineup(sub) -> None:
 
 
 def _add_seatrace(sub) -> None:
+    from .sim import BOATS
+
     r = sub.add_parser(
         "seatrace",
         help="athlete effects and rank probabilities from seat-racing piece times",
@@ -1593,9 +1611,30 @@ def _add_seatrace(sub) -> None:
         "matrix method beside the posterior), oneswap.csv (the one-swap margins) and the rank "
         "figures; with --plan K, plan.csv: the next K pieces (one swap each) that most raise "
         "P(correct top-k selection), by preposterior simulation with a Gaussian update of the "
-        "posterior. The joint model with an IMU posterior is not built.",
+        "posterior. With --posterior (an IMU fit's posterior.nc) the athlete effects start from "
+        "what the IMU posterior says, by the crew simulation of each athlete's parameters "
+        "(the joint model), and the pieces update it.",
     )
     r.add_argument("pieces", metavar="PIECES", help="piece-times table (.csv or .parquet)")
+    r.add_argument(
+        "--posterior",
+        metavar="FILE",
+        help="posterior.nc of `rowbayes fit` on the squad's IMU data: the joint model (athletes "
+        "not in it get its population)",
+    )
+    r.add_argument(
+        "--boat",
+        choices=tuple(BOATS),
+        help="with --posterior: the boat class of the pieces' crews (default: the sweep boat of "
+        "their size with --sides, else the sculling boat)",
+    )
+    r.add_argument(
+        "--rate",
+        type=float,
+        metavar="SPM",
+        help="with --posterior: the stroke rate of the crew simulation (default the IMU "
+        "config preset's)",
+    )
     r.add_argument(
         "--sides",
         metavar="FILE",

@@ -3,6 +3,7 @@ seat racing and its next piece."""
 
 from ._lineup import SIDES as SIDES
 from ._lineup import LineupResult as LineupResult
+from ._lineup import crew_speed as crew_speed
 from ._lineup import format_lineups as format_lineups
 from ._lineup import lineup_table as lineup_table
 from ._metric import RACE_DISTANCE as RACE_DISTANCE
@@ -25,6 +26,11 @@ from ._rank import RankResult as RankResult
 from ._rank import format_ranking as format_ranking
 from ._rank import rank_table as rank_table
 from ._rank import rankability_reading as rankability_reading
+from ._seatjoint import EffectPrior as EffectPrior
+from ._seatjoint import crew_linearity as crew_linearity
+from ._seatjoint import effect_prior as effect_prior
+from ._seatjoint import seat_boat as seat_boat
+from ._seatjoint import squad_values as squad_values
 from ._seatplan import CONTENTION as CONTENTION
 from ._seatplan import Belief as Belief
 from ._seatplan import Boat as Boat

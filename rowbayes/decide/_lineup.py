@@ -52,7 +52,7 @@ from ._metric import (
 )
 from ._probabilities import INTERVAL, mean_mcse
 
-__all__ = ["LineupResult", "lineup_table", "format_lineups", "SIDES"]
+__all__ = ["LineupResult", "lineup_table", "format_lineups", "crew_speed", "SIDES"]
 
 #: Sides an athlete can row in a sweep boat.
 SIDES = ("port", "starboard", "both")
@@ -173,23 +173,28 @@ def _orders(crew, boat, sides, fixed, factors) -> np.ndarray:
 # --- the simulator over crew-draws -------------------------------------------------------------
 
 
+def crew_speed(vals: dict, pitch_blend, rate, spec, boat: str):
+    """One crew's steady mean speed [m/s] and whether its solve held: ``vals`` holds each
+    seat's natural-scale parameter values name -> [seat] (as :func:`rowbayes.infer.params_at`
+    takes them), ``pitch_blend`` the seat-weighted blend w̄_c that sets its pitch, ``rate``
+    the stroke rate [strokes/min], ``spec`` the fitted model's config and ``boat`` the boat
+    class. Differentiable in ``vals``; written for one crew (batch with ``jax.vmap``)."""
+    grid = {"n_drive": spec.n_drive, "n_recovery": spec.n_recovery}
+    seats = jax.vmap(lambda v: boat_params(params_at(v, rate, spec), boat))(vals)
+    crew, _ = crew_params(seats)
+    # a basis (two blends in one vectorized pitch solve) costs about one direct solve
+    basis = kinematics_basis(crew, **grid)
+    st = steady_state(crew, kinematics=crew_kinematics(basis, crew, pitch_blend), **grid)
+    return st.v_mean, st.valid
+
+
 @partial(jax.jit, static_argnums=(2, 3))
 def _speed_chunk(chunk: dict, rate, spec, boat: str):
     """Mean speeds [m/s] and validity of crew-draws: ``chunk`` holds per-seat values
     name -> [batch, seat] and the seat-weighted blend ``pitch_blend`` [batch] that sets each
     crew-draw's pitch."""
-    grid = {"n_drive": spec.n_drive, "n_recovery": spec.n_recovery}
-
-    def one(vals, blend):
-        seats = jax.vmap(lambda v: boat_params(params_at(v, rate, spec), boat))(vals)
-        crew, _ = crew_params(seats)
-        # a basis (two blends in one vectorized pitch solve) costs about one direct solve
-        basis = kinematics_basis(crew, **grid)
-        st = steady_state(crew, kinematics=crew_kinematics(basis, crew, blend), **grid)
-        return st.v_mean, st.valid
-
     vals = {k: x for k, x in chunk.items() if k != "pitch_blend"}
-    return jax.vmap(one)(vals, chunk["pitch_blend"])
+    return jax.vmap(lambda v, b: crew_speed(v, b, rate, spec, boat))(vals, chunk["pitch_blend"])
 
 
 class _Evaluator:

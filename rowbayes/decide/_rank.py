@@ -89,8 +89,7 @@ def rank_table(
             f"{bad[worst]} draws): their parameters lie where the boat cannot hold that rate, "
             "which for a parameter the data do not measure is the prior's far tail",
             path=source,
-            fix="rank a fit that passed the diagnostics gate, or choose another --rate or "
-            "--metric",
+            fix="rank a fit that passed the diagnostics gate, or choose another --rate or --metric",
         )
     if not np.isfinite(m.values).all():
         raise InputError(f"metric {m.name} is not finite for every athlete", path=source)

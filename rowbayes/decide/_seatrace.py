@@ -92,6 +92,12 @@ def seatrace_model(data: dict, sizes: tuple[int, int, int, int], obs=None) -> No
     only differences between athletes are measured (a crew of N average athletes has
     Σ a / N = 0). Shell and lane effects are ZeroSumNormal(0.05) when there are two or more;
     σ ~ HalfNormal(0.05). ``obs`` is the log-speed [row]; None draws it (prior predictive).
+
+    With ``a_mean`` and ``a_chol`` in ``data`` (an :class:`~rowbayes.decide.EffectPrior`'s
+    mean and Cholesky factor), a ~ N(a_mean, a_chol a_cholᵀ) instead, non-centred: the IMU
+    posterior's effects, which the pieces update (the joint model). Given σ that model is
+    linear and Gaussian: :func:`~rowbayes.decide.fit_joint` computes its posterior in closed
+    form (a test checks it against NUTS on this model).
     """
     import numpyro
     import numpyro.distributions as dist
@@ -101,8 +107,12 @@ def seatrace_model(data: dict, sizes: tuple[int, int, int, int], obs=None) -> No
     condition = numpyro.sample(
         "condition", dist.Normal(0.0, p["condition"]).expand([pieces]).to_event(1)
     )
-    tau = numpyro.sample("tau", dist.HalfNormal(p["tau"]))
-    a = numpyro.sample("athlete", dist.ZeroSumNormal(tau, event_shape=(athletes,)))
+    if "a_mean" in data:  # the IMU posterior's effects (rowbayes.decide.effect_prior)
+        z = numpyro.sample("z", dist.Normal(0.0, 1.0).expand([athletes]).to_event(1))
+        a = numpyro.deterministic("athlete", data["a_mean"] + data["a_chol"] @ z)
+    else:
+        tau = numpyro.sample("tau", dist.HalfNormal(p["tau"]))
+        a = numpyro.sample("athlete", dist.ZeroSumNormal(tau, event_shape=(athletes,)))
     mean = data["mu"] + condition[data["piece"]] + data["crew"] @ a
     if shells > 1:
         shell = numpyro.sample("shell", dist.ZeroSumNormal(p["shell"], event_shape=(shells,)))
@@ -150,6 +160,9 @@ class SeatraceFit:
     shells, lanes : the shell and lane names, the order of ``shell`` and ``lane``.
     shell, lane : draws [chain, draw, shell] and [chain, draw, lane] [log-speed, sum-to-zero];
         None where the model has no such effect (one shell, or fewer than two lanes).
+    model : "additive" (:func:`fit_seatrace`) or "joint" (with an IMU posterior,
+        :func:`~rowbayes.decide.fit_seatrace_joint`: ``athlete`` is then N log(V_i / V_avg)
+        from the crew simulation, near but not exactly sum-to-zero).
     """
 
     athletes: tuple[str, ...]
@@ -167,6 +180,7 @@ class SeatraceFit:
     shell: np.ndarray | None = None
     lanes: tuple[str, ...] = ()
     lane: np.ndarray | None = None
+    model: str = "additive"
 
     @property
     def problems(self) -> list[str]:
@@ -184,13 +198,27 @@ class SeatraceFit:
 
 
 def fit_seatrace(
-    pieces, *, chains: int = 4, draws: int = 1000, warmup: int = 1000, seed: int = 0
+    pieces,
+    *,
+    chains: int = 4,
+    draws: int = 1000,
+    warmup: int = 1000,
+    seed: int = 0,
+    prior=None,
 ) -> SeatraceFit:
     """Fit :func:`seatrace_model` to a piece-times matrix with NumPyro's NUTS (target accept
-    0.8), chains in parallel when there are enough JAX devices, else one after another."""
+    0.8), chains in parallel when there are enough JAX devices, else one after another.
+
+    ``prior``: an :class:`~rowbayes.decide.EffectPrior` over the pieces' athletes: the joint
+    model, by :func:`~rowbayes.decide.fit_joint` (exact draws, no MCMC; ``warmup`` unused);
+    ``pieces`` may then be None (the prior itself)."""
     import jax
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
 
+    if prior is not None or pieces is None:
+        from ._seatjoint import fit_joint
+
+        return fit_joint(pieces, prior, chains=chains, draws=draws, seed=seed)
     data, sizes = seatrace_data(pieces)
     method = "parallel" if jax.local_device_count() >= chains else "sequential"
     mcmc = _sampler(sizes, chains, draws, warmup, method)
@@ -341,6 +369,7 @@ class SeatraceResult:
     swaps : :func:`one_swap`'s rows with ``p_faster`` (the posterior's P(athlete faster than
         other)) and ``posterior`` (agrees / unsure / opposite).
     top_k : the k of the ``p_top{k}`` column.
+    notes : WARNING and NOTE lines about the IMU posterior of the joint model, in words.
     """
 
     fit: SeatraceFit
@@ -351,6 +380,7 @@ class SeatraceResult:
     classic: pd.DataFrame
     swaps: pd.DataFrame
     top_k: int
+    notes: tuple[str, ...] = ()
 
     @property
     def matrix_unsure(self) -> pd.DataFrame:
@@ -395,10 +425,15 @@ def seatrace_table(
     chains: int = 4,
     draws: int = 1000,
     warmup: int = 1000,
+    prior=None,
 ) -> SeatraceResult:
     """Fit the additive model to ``pieces`` (:class:`~rowbayes.io.Pieces`), rank the athletes
     by their effect in seconds per 2000 m (rank 1 = the fastest; per side with ``sides``,
-    athlete → port / starboard / both) and put the classic point answers beside it."""
+    athlete → port / starboard / both) and put the classic point answers beside it.
+
+    ``prior``: an :class:`~rowbayes.decide.EffectPrior` from an IMU posterior
+    (:func:`~rowbayes.decide.effect_prior`): the joint model, whose effects table also shows
+    what the IMU posterior alone says (``imu_*`` columns)."""
     groups = _groups(sorted(pieces.athletes), sides)
     smallest = min(len(m) for m in groups.values())
     if top_k >= smallest:
@@ -406,7 +441,7 @@ def seatrace_table(
             f"--top {top_k}: the smallest group ranked has {smallest} athletes",
             fix=f"use a k below {smallest}",
         )
-    fit = fit_seatrace(pieces, chains=chains, draws=draws, warmup=warmup, seed=seed)
+    fit = fit_seatrace(pieces, chains=chains, draws=draws, warmup=warmup, seed=seed, prior=prior)
     index = {a: i for i, a in enumerate(fit.athletes)}
     rankings, tables = {}, []
     for group, members in _groups(fit.athletes, sides).items():
@@ -432,6 +467,11 @@ def seatrace_table(
             "a_mean": fit.athlete.reshape(e.shape).mean(0),
         }
     )
+    if prior is not None:
+        alone = fit_seatrace(None, chains=1, draws=4000, seed=seed, prior=prior).effect_s[0]
+        effects["imu_data"] = [a in prior.measured for a in fit.athletes]
+        effects["imu_effect_mean_s"] = alone.mean(0)
+        effects["imu_effect_sd_s"] = alone.std(0)
     if sides is not None:
         effects.insert(1, "side", [sides[a] for a in fit.athletes])
 
@@ -460,7 +500,8 @@ def seatrace_table(
     swaps.loc[swaps.swing_s == 0, "posterior"] = "no margin"
 
     classic = _classic(matrix, swaps, rankings, sides)
-    return SeatraceResult(fit, rankings, ranks, effects, pairwise, classic, swaps, top_k)
+    notes = () if prior is None else prior.notes
+    return SeatraceResult(fit, rankings, ranks, effects, pairwise, classic, swaps, top_k, notes)
 
 
 def _classic(matrix, swaps, rankings, sides) -> pd.DataFrame:
@@ -493,10 +534,16 @@ def format_seatrace(result: SeatraceResult, rows: int = 10) -> str:
     """Terminal text: the fit's checks, per group the top rows, rankability and the 90 % set
     for rank 1, then the classic methods and where they order what the posterior cannot."""
     f = result.fit
+    model = {
+        "additive": "additive-speed model",
+        "joint": "joint model (the IMU posterior's effects, by the crew simulation, updated by "
+        "the pieces)",
+    }[f.model]
     lines = [
-        f"additive-speed model: {len(f.athletes)} athletes, effect = seconds per 2000 m for a "
+        f"{model}: {len(f.athletes)} athletes, effect = seconds per 2000 m for a "
         f"{f.crew_size}-seat crew at {f.mean_speed:.2f} m/s ({f.time_2k:.1f} s) swapping in the "
         "athlete for an average one (negative = faster); rank 1 = fastest",
+        *result.notes,
     ]
     problems = f.problems
     if problems:
