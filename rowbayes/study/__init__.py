@@ -3,7 +3,12 @@ protocol design, error budget, coverage on cohorts with known truth."""
 
 from ._budget import NUISANCES as NUISANCES
 from ._budget import simulator_budget as simulator_budget
+from ._cohort import ADVANCED_BIASES as ADVANCED_BIASES
+from ._cohort import ADVANCED_MOCK_REAL as ADVANCED_MOCK_REAL
 from ._cohort import draw_cohort as draw_cohort
+from ._cohort import seed_cohort as seed_cohort
+from ._cohort import seed_cohort_grid as seed_cohort_grid
+from ._cohort import seed_cohort_session as seed_cohort_session
 from ._cohort import simulated_cohort as simulated_cohort
 from ._coverage import FLAGGED as FLAGGED
 from ._coverage import truth_coverage as truth_coverage

@@ -23,7 +23,15 @@ from ..sim import (
     synthetic_session,
 )
 
-__all__ = ["draw_cohort", "simulated_cohort"]
+__all__ = [
+    "draw_cohort",
+    "simulated_cohort",
+    "ADVANCED_MOCK_REAL",
+    "ADVANCED_BIASES",
+    "seed_cohort_grid",
+    "seed_cohort_session",
+    "seed_cohort",
+]
 
 
 def draw_cohort(preset_name: str, n: int, seed: int = 0) -> pd.DataFrame:
@@ -122,3 +130,90 @@ def _at_nearest_rows(t_rows: np.ndarray, t_values: np.ndarray, values: np.ndarra
     nearer_left = (t_values[have] - t_rows[i - 1]) < (t_rows[i] - t_values[have])
     out[np.where(nearer_left, i - 1, i)] = values[have]
     return out
+
+
+#: rowing_advanced_models.py's ``_mock_real_imu``: white noise and random walks on ax, az and
+#: gy, plus the fixed biases of :data:`ADVANCED_BIASES` (added after, as the listing does).
+ADVANCED_MOCK_REAL = Corruption(
+    accel_noise=0.25,
+    gyro_noise=0.018,
+    accel_bias_sd=0.0,
+    gyro_bias_sd=0.0,
+    accel_rw=0.008,
+    gyro_rw=0.00035,
+    channels=("ax", "az", "gy"),
+)
+#: The listing's fixed biases [m/s², m/s², rad/s].
+ADVANCED_BIASES = {"ax": 0.12, "az": -0.08, "gy": 0.004}
+
+
+def seed_cohort_grid() -> list[tuple[int, float, float]]:
+    """rowing_advanced_models.py's cohort: (k, recovery blend, α) for 6 blends (0…1) × 6 α
+    values (1.2…3.4 rad⁻²), athlete k = 1…36 (blend-major, as the listing's loops)."""
+    blends, alphas = np.linspace(0.0, 1.0, 6), np.linspace(1.2, 3.4, 6)
+    return [(6 * i + j + 1, b, a) for i, b in enumerate(blends) for j, a in enumerate(alphas)]
+
+
+def seed_cohort_session(
+    k: int, blend: float, alpha: float, seconds: float = 50.0, *, mock_real: bool = True
+) -> tuple[dict[str, np.ndarray], dict]:
+    """Athlete ``k`` of the seed cohort (:func:`seed_cohort_grid`): ``seconds`` [s] of hull IMU
+    from rest and the athlete's truth row.
+
+    The seed preset with run_all.py's thrust and a blend recovery; stroke rate N(30, 1) spm and
+    F_peak × (1 + N(0, 0.05)) drawn from numpy seed ``1000 + k``. ``mock_real``: with
+    :data:`ADVANCED_MOCK_REAL` (PRNG key ``2000 + k``) and :data:`ADVANCED_BIASES`; otherwise
+    the simulator's clean stream of the same motion.
+    """
+    import jax
+
+    rng = np.random.default_rng(1000 + k)
+    rate = 30.0 + rng.normal(0.0, 1.0)
+    scale = 1.0 + 0.05 * rng.normal()
+    p = preset(
+        "seed",
+        F_peak=3200.0 * scale,
+        beta_a=2.6,
+        beta_b=3.2,
+        recovery_shape="blend",
+        recovery_blend=float(blend),
+        alpha=float(alpha),
+        stroke_rate_spm=rate,
+    )
+    corruption = ADVANCED_MOCK_REAL if mock_real else None
+    imu = synthetic_session(jax.random.key(2000 + k), p, seconds, corruption)
+    if mock_real:
+        for ch, bias in ADVANCED_BIASES.items():
+            imu[ch] = imu[ch] + bias
+    truth = {
+        "athlete_id": f"A{k:02d}",
+        "recovery_blend": float(blend),
+        "alpha": float(alpha),
+        "stroke_rate_spm": rate,
+        "thrust_scale": scale,
+    }
+    return imu, truth
+
+
+def seed_cohort(
+    seconds: float = 50.0, *, mock_real: bool = True, skip_start: float = 10.0
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The seed's 36-athlete cohort analysed: (features table, truth table).
+
+    Each athlete's :func:`seed_cohort_session`, written as an IMU CSV and read by
+    :func:`rowbayes.pipeline.analyze_file`; strokes starting before ``skip_start`` [s] are
+    dropped. With the defaults this is the shipped ``data/seed_cohort_features.csv``;
+    ``mock_real=False`` gives the same athletes' clean synthetic IMU through the same pipeline.
+    """
+    from ..pipeline import analyze_file
+
+    rows, frames = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, b, a in seed_cohort_grid():
+            imu, truth = seed_cohort_session(k, b, a, seconds, mock_real=mock_real)
+            path = Path(tmp) / f"{truth['athlete_id']}_session.csv"
+            pd.DataFrame(imu).to_csv(path, index=False)
+            df, _ = analyze_file(path)
+            frames.append(df[df.t_start >= skip_start])
+            rows.append(truth)
+    return pd.concat(frames, ignore_index=True), pd.DataFrame(rows)

@@ -10,8 +10,8 @@
   stroke rate N(30, 1) spm and F_peak × (1 + N(0, 0.05)) per athlete — each a 50 s hull-IMU
   session of the seed preset (run_all's thrust, blend recovery) with the advanced listing's
   mock-real noise (σ_a 0.25 m/s², σ_g 0.018 rad/s, fixed biases, random walks), analysed by
-  ``rowbayes.pipeline`` (strokes after the first 10 s). The truth table holds each athlete's
-  simulator parameters.
+  ``rowbayes.pipeline`` (strokes after the first 10 s): ``rowbayes.study.seed_cohort``. The
+  truth table holds each athlete's simulator parameters.
 - ``demo_cohort/``: six athletes of that cohort as raw 40 s hull-IMU sessions (Parquet,
   float32 channels), one file per athlete (``A01.parquet`` ...), with their truth in
   ``demo_cohort_truth.csv``:
@@ -52,79 +52,6 @@ def synthetic_session():
 
 COHORT = HERE / "seed_cohort_features.csv"
 TRUTH = HERE / "seed_cohort_truth.csv"
-#: rowing_advanced_models.py's _mock_real_imu: fixed biases, random walks, white noise.
-ADVANCED_MOCK_REAL = dict(
-    accel_noise=0.25,
-    gyro_noise=0.018,
-    accel_bias_sd=0.0,
-    gyro_bias_sd=0.0,
-    accel_rw=0.008,
-    gyro_rw=0.00035,
-    channels=("ax", "az", "gy"),
-)
-_BIASES = {"ax": 0.12, "az": -0.08, "gy": 0.004}
-
-
-def _seed_cohort_session(k: int, blend: float, alpha: float, seconds: float):
-    """Athlete k of the seed cohort: (hull IMU dict, truth row)."""
-    import jax
-    import numpy as np
-
-    from rowbayes.sim import Corruption, preset, synthetic_session
-
-    rng = np.random.default_rng(1000 + k)
-    rate = 30.0 + rng.normal(0.0, 1.0)
-    scale = 1.0 + 0.05 * rng.normal()
-    p = preset(
-        "seed",
-        F_peak=3200.0 * scale,
-        beta_a=2.6,
-        beta_b=3.2,
-        recovery_shape="blend",
-        recovery_blend=float(blend),
-        alpha=float(alpha),
-        stroke_rate_spm=rate,
-    )
-    imu = synthetic_session(jax.random.key(2000 + k), p, seconds, Corruption(**ADVANCED_MOCK_REAL))
-    for ch, bias in _BIASES.items():
-        imu[ch] = imu[ch] + bias
-    truth = {
-        "athlete_id": f"A{k:02d}",
-        "recovery_blend": float(blend),
-        "alpha": float(alpha),
-        "stroke_rate_spm": rate,
-        "thrust_scale": scale,
-    }
-    return imu, truth
-
-
-def _grid():
-    """The cohort's (k, blend, alpha): 6 recovery blends x 6 alpha values, k = 1..36."""
-    import numpy as np
-
-    blends, alphas = np.linspace(0.0, 1.0, 6), np.linspace(1.2, 3.4, 6)
-    return [(6 * i + j + 1, b, a) for i, b in enumerate(blends) for j, a in enumerate(alphas)]
-
-
-def seed_cohort(seconds: float = 50.0):
-    """The seed's 36-athlete cohort, analysed: (features table, truth table)."""
-    import tempfile
-
-    import pandas as pd
-
-    from rowbayes.pipeline import analyze_file
-
-    rows, frames = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        for k, b, a in _grid():
-            imu, truth = _seed_cohort_session(k, b, a, seconds)
-            path = Path(tmp) / f"{truth['athlete_id']}_session.csv"
-            pd.DataFrame(imu).to_csv(path, index=False)
-            df, _ = analyze_file(path)
-            frames.append(df[df.t_start >= 10.0])
-            rows.append(truth)
-    return pd.concat(frames, ignore_index=True), pd.DataFrame(rows)
-
 
 DEMO_COHORT = HERE / "demo_cohort"
 DEMO_TRUTH = HERE / "demo_cohort_truth.csv"
@@ -139,11 +66,13 @@ def demo_cohort(seconds: float = 40.0):
     import numpy as np
     import pandas as pd
 
+    from rowbayes.study import seed_cohort_grid, seed_cohort_session
+
     files, rows = {}, []
-    for k, b, a in _grid():
+    for k, b, a in seed_cohort_grid():
         if k not in DEMO_ATHLETES:
             continue
-        imu, truth = _seed_cohort_session(k, b, a, seconds)
+        imu, truth = seed_cohort_session(k, b, a, seconds)
         files[f"{truth['athlete_id']}.parquet"] = pd.DataFrame(
             {c: np.asarray(v, dtype=np.float64 if c == "t" else np.float32) for c, v in imu.items()}
         )
@@ -233,6 +162,8 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+
+    from rowbayes.study import seed_cohort
 
     write_table(synthetic_session(), SESSION, force=args.force)
     print(f"wrote {SESSION}")
