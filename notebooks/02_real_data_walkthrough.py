@@ -23,7 +23,6 @@
 
 # %%
 import os
-from importlib.resources import as_file, files
 
 # four CPU devices before JAX starts, so that four chains run in parallel (as `rowbayes fit`
 # does); on one device they are vectorized, which compiles twice as long
@@ -36,6 +35,7 @@ jax.config.update("jax_enable_x64", True)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rowbayes import sample_data  # noqa: E402
 from rowbayes.infer import (  # noqa: E402
     fit_table,
     format_gate,
@@ -46,8 +46,7 @@ from rowbayes.infer import (  # noqa: E402
 from rowbayes.pipeline import analyze_file  # noqa: E402
 
 QUICK = os.environ.get("ROWBAYES_QUICK") == "1"
-_data = as_file(files("rowbayes") / "_data")  # the sample data and configs in the package
-DATA = _data.__enter__()
+DATA = sample_data()  # the sample data and configs shipped in the package
 SAMPLES, MODELS = DATA / "samples", DATA / "models"
 
 # %% [markdown]
@@ -139,4 +138,3 @@ ax.legend()
 # held-out strokes within the binomial range (measured: the range holds for every feature)
 speed = checks.set_index("feature").loc["gps_speed"]
 assert speed.coverage_lo <= speed.coverage <= speed.coverage_hi, speed.to_dict()
-_data.__exit__(None, None, None)

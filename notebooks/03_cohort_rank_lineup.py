@@ -24,7 +24,6 @@
 
 # %%
 import os
-from importlib.resources import as_file, files
 
 # four CPU devices before JAX starts, so that four chains run in parallel (as `rowbayes fit`
 # does); on one device they are vectorized, which compiles twice as long
@@ -38,13 +37,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from rowbayes import sample_data  # noqa: E402
 from rowbayes.decide import format_lineups, format_ranking, lineup_table, rank_table  # noqa: E402
 from rowbayes.infer import fit_table, format_gate, load_model_spec  # noqa: E402
 from rowbayes.pipeline import analyze_files  # noqa: E402
 
 QUICK = os.environ.get("ROWBAYES_QUICK") == "1"
-_data = as_file(files("rowbayes") / "_data")  # the sample data and configs in the package
-DATA = _data.__enter__()
+DATA = sample_data()  # the sample data and configs shipped in the package
 
 # %% [markdown]
 # ## Sensor files → features
@@ -113,4 +112,3 @@ lineups = lineup_table(fit.tree, "4x", top=5)
 print(format_lineups(lineups))
 t = lineups.table
 assert t.p_best.sum() <= 1.0 + 1e-9 and (np.diff(t.expected_time_s) >= 0).all()
-_data.__exit__(None, None, None)

@@ -24,7 +24,6 @@
 
 # %%
 import os
-from importlib.resources import as_file, files
 
 import jax
 
@@ -34,12 +33,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from rowbayes import sample_data  # noqa: E402
 from rowbayes.decide import format_plan, format_seatrace, plan_seatrace, seatrace_table  # noqa: E402
 from rowbayes.io import read_pieces  # noqa: E402
 
 QUICK = os.environ.get("ROWBAYES_QUICK") == "1"
-_data = as_file(files("rowbayes") / "_data")  # the sample data in the package
-SAMPLES = _data.__enter__() / "samples"
+SAMPLES = sample_data("samples")  # the sample data shipped in the package
 
 # %% [markdown]
 # ## The pieces and the posterior
@@ -91,4 +90,3 @@ plan = plan_seatrace(result.fit, pieces, sides, top_k=2, replicates=500 if QUICK
 print(format_plan(plan))
 best = plan.table[plan.table["rank"] == 1].iloc[0]
 assert best.p_correct_after >= best.p_correct_before - 3 * best.gain_mcse
-_data.__exit__(None, None, None)

@@ -24,7 +24,6 @@
 # %%
 import os
 import tempfile
-from importlib.resources import as_file, files
 from pathlib import Path
 
 import jax
@@ -34,12 +33,12 @@ jax.config.update("jax_enable_x64", True)
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from rowbayes import sample_data  # noqa: E402
 from rowbayes.infer import load_model_spec  # noqa: E402
 from rowbayes.study import StudyFolder, identifiability_study  # noqa: E402
 
 QUICK = os.environ.get("ROWBAYES_QUICK") == "1"
-_data = as_file(files("rowbayes") / "_data")  # the sample data and configs in the package
-DATA = _data.__enter__()
+DATA = sample_data()  # the sample data and configs shipped in the package
 
 # %% [markdown]
 # ## The study on the seed cohort's design
@@ -86,4 +85,3 @@ assert config.verdict["alpha"] in ("prior", "fragile") and config.verdict["beta"
 assert config.verdict["drive_fraction"] == "identified"
 # more strokes never make a parameter less certain
 assert (config.sd_ratio_floor <= config.sd_ratio + 1e-9).all()
-_data.__exit__(None, None, None)

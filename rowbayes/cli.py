@@ -258,7 +258,8 @@ def _demo_steps() -> dict:
 
 def _cmd_demo(args) -> int:
     import time
-    from importlib.resources import as_file, files
+
+    from ._samples import sample_data
 
     out = _output_folder(args.out)
     settings = {"quick": args.quick, "rowbayes": importlib.metadata.version("rowbayes")}
@@ -273,29 +274,29 @@ def _cmd_demo(args) -> int:
     record = {"settings": settings, "done": done, "skipped": skipped}
     redone: set[str] = set()
     # the sample data and model configs ship inside the package: found wherever it is installed
-    with as_file(files("rowbayes") / "_data") as data:
-        for i, (name, (step, outputs, needs)) in enumerate(steps.items(), 1):
-            head = f"[demo {i}/{len(steps)}] {name}"
-            if name in done and not redone.intersection(needs):
-                why = record["skipped"].get(name)
-                was = f"skipped before: {why}" if why else f"{len(done[name])} files, unchanged"
-                print(f"{head}: reused ({was})")
-                continue
-            print(f"\n{head}")
-            record["done"].pop(name, None)  # until it has finished again
-            record["skipped"].pop(name, None)
-            _write_demo_record(out, record)
-            for f in outputs:  # an earlier run's, which a later step must not take for this one's
-                (out / f).unlink(missing_ok=True)
-            t0 = time.perf_counter()
-            skipped = step(out, data, args.quick)
-            if skipped:
-                record["skipped"][name] = skipped
-                print(f"{head}: skipped: {skipped}")
-            record["done"][name] = {f: _digest(out / f) for f in outputs if (out / f).is_file()}
-            _write_demo_record(out, record)
-            redone.add(name)
-            print(f"{head}: done in {time.perf_counter() - t0:.0f} s")
+    data = sample_data()
+    for i, (name, (step, outputs, needs)) in enumerate(steps.items(), 1):
+        head = f"[demo {i}/{len(steps)}] {name}"
+        if name in done and not redone.intersection(needs):
+            why = record["skipped"].get(name)
+            was = f"skipped before: {why}" if why else f"{len(done[name])} files, unchanged"
+            print(f"{head}: reused ({was})")
+            continue
+        print(f"\n{head}")
+        record["done"].pop(name, None)  # until it has finished again
+        record["skipped"].pop(name, None)
+        _write_demo_record(out, record)
+        for f in outputs:  # an earlier run's, which a later step must not take for this one's
+            (out / f).unlink(missing_ok=True)
+        t0 = time.perf_counter()
+        skipped = step(out, data, args.quick)
+        if skipped:
+            record["skipped"][name] = skipped
+            print(f"{head}: skipped: {skipped}")
+        record["done"][name] = {f: _digest(out / f) for f in outputs if (out / f).is_file()}
+        _write_demo_record(out, record)
+        redone.add(name)
+        print(f"{head}: done in {time.perf_counter() - t0:.0f} s")
     print(f"\nreport: {out / 'report.html'} (self-contained: open it in a browser)")
     return 0
 

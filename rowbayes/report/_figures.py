@@ -303,10 +303,9 @@ def _identification_figure(preset_name: str, pm: Params, name: str, draws: int):
     config: per stroke, the measured recovery pitch-rate RMS against the posterior predictive
     90 % band; and the posterior of α, β and the recovery blend against their prior, the truth
     marked, each titled with its verdict: α and β stay the prior's, the blend is measured."""
-    from importlib.resources import as_file, files
-
     import pandas as pd
 
+    from .. import sample_data
     from ..infer import fit_table, load_model_spec
     from ..study import simulated_cohort
 
@@ -322,8 +321,7 @@ def _identification_figure(preset_name: str, pm: Params, name: str, draws: int):
         index=pd.Index(["A01"], name="athlete_id"),
     )
     table = simulated_cohort(preset_name, truth, seconds=40.0, seed=7)
-    with as_file(files("rowbayes") / "_data" / "models") as models:
-        spec = load_model_spec(models / f"{SYSID_CONFIGS[preset_name]}.toml")
+    spec = load_model_spec(sample_data(f"models/{SYSID_CONFIGS[preset_name]}.toml"))
     fit = fit_table(table, spec, chains=2, draws=draws, warmup=draws, seed=0, progress=False)
     tree, summary = fit.tree, fit.summary.set_index(["parameter", "athlete"])
     fig, axs = _pyplot().subplots(2, 2, figsize=(8.4, 6.4))
