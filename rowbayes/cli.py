@@ -171,18 +171,19 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from .report import FIGURES, make_figures
+    from .report import figure_files, make_figures
 
     out = _output_folder(args.out)
+    names = figure_files(args.preset)
     if out.exists() and not args.force:
-        clash = [n for n, _ in FIGURES.values() if (out / n).exists()]
+        clash = [n for n in names if (out / n).exists()]
         if clash:
             raise InputError(
                 f"figures already there ({clash[0]}, ...)",
                 path=out,
                 fix="pass --force to overwrite them",
             )
-    _check_outputs_in(out, [n for n, _ in FIGURES.values()], args.force)
+    _check_outputs_in(out, names, args.force)
     for path in make_figures(out, args.preset, quick=args.quick):
         print(path)
     return 0
@@ -230,7 +231,7 @@ def _check_outputs_in(out: Path, files, force: bool, folders=()) -> None:
 #: `demo`'s record in its --out folder: its settings and, per finished step, the sha256 of
 #: each file the step wrote (see _demo_done).
 _DEMO_MANIFEST = "demo.json"
-_DEMO_FIGURES = ("figures/seed", "figures/8plus")
+_DEMO_FIGURES = {"figures/seed": "seed", "figures/8plus": "8+"}  # folder -> preset
 _DEMO_STUDY = "identifiability"
 _DEMO_MODEL = "seed_hull_imu"  # a model config in rowbayes/_data/models (the top-level models/)
 
@@ -238,9 +239,9 @@ _DEMO_MODEL = "seed_hull_imu"  # a model config in rowbayes/_data/models (the to
 def _demo_steps() -> dict:
     """The demo's steps in order: name -> (the step, the files it writes in --out, the steps
     whose files it reads). A step is redone when one of those was redone in the same run."""
-    from .report import FIGURES
+    from .report import figure_files
 
-    figures = [f"{d}/{n}" for d in _DEMO_FIGURES for n, _ in FIGURES.values()]
+    figures = [f"{d}/{n}" for d, preset in _DEMO_FIGURES.items() for n in figure_files(preset)]
     study = [f"{_DEMO_STUDY}/summary.md", f"{_DEMO_STUDY}/summary.json"]
     return {
         "figures": (_demo_figures, figures, ()),
@@ -368,7 +369,7 @@ def _demo_command(argv: list[str], refusable: bool = False) -> str | None:
 def _demo_figures(out: Path, data: Path, quick: bool) -> None:
     from .report import make_figures
 
-    for name, folder in zip(("seed", "8+"), _DEMO_FIGURES, strict=True):
+    for folder, name in _DEMO_FIGURES.items():
         paths = make_figures(out / folder, name, quick=quick)
         print(f"[{name}] {len(paths)} figures in {out / folder}")
 
@@ -1326,16 +1327,22 @@ def _add_simulate(sub) -> None:
 def _add_figures(sub) -> None:
     f = sub.add_parser(
         "figures",
-        help="regenerate the seed paper's figures 1-10",
+        help="regenerate the seed paper's figures 1-12",
         description="Regenerate the seed paper's simulator figures 1-8, its synthetic vs "
-        "mock-real IMU figure 9 and its identification figure 10 (a posterior fit of one "
-        "simulated session, about a minute) as PNGs.",
+        "mock-real IMU figure 9, its identification figure 10 (a posterior fit of one "
+        "simulated session, about a minute) and, for --preset seed only, its advanced-models "
+        "cohort figures 11 (feature space) and 12 (robustness), with the posterior's rank "
+        "probabilities of the 36-athlete cohort beside the seed's point ranks (one more fit, "
+        "a minute or two), as PNGs.",
     )
     f.add_argument("--preset", choices=("seed", "8+", "1x"), default="seed", help=_PRESET_HELP)
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--force", action="store_true", help="overwrite existing figures")
     f.add_argument(
-        "--quick", action="store_true", help="figure 10's fit with 50 draws (a smoke test)"
+        "--quick",
+        action="store_true",
+        help="the fits of figures 10-12 with 50 draws (a smoke test; the figures say when "
+        "the fit failed its diagnostics gate)",
     )
     f.set_defaults(func=_cmd_figures)
 

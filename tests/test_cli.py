@@ -123,11 +123,12 @@ def test_unknown_output_format(tmp_path, capsys):
 
 
 def test_figures_writes_ten_pngs_and_protects_them(tmp_path, capsys):
-    from rowbayes.report import FIGURES
+    from rowbayes.report import figure_files
 
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path), "--quick"]) == 0
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert len(pngs) == 10 and pngs == sorted(name for name, _ in FIGURES.values())
+    # the seed cohort's figures 11 and 12 are the seed preset's only
+    assert len(pngs) == 10 and pngs == sorted(figure_files("8+"))
     for p in tmp_path.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 2

@@ -110,7 +110,7 @@ def test_demo_goes_from_sensor_files_to_the_report(demo):
     assert html.startswith("<!DOCTYPE html>") and "<script" not in html
     written = set(demo["files"])
     pngs = {p for p in written if p.endswith(".png") and p.startswith("figures/")}
-    assert len(pngs) == 20
+    assert len(pngs) == 12 + 10  # figures 1-12 for the seed preset, 1-10 for the 8+
     assert {
         "demo.json",
         "steady_state_summary.csv",

@@ -5,7 +5,13 @@ from ._design import profile_figure as profile_figure
 from ._design import protocol_figure as protocol_figure
 from ._design import sd_ratio_figure as sd_ratio_figure
 from ._design import z_contraction_figure as z_contraction_figure
+from ._figures import COHORT_FIGURES as COHORT_FIGURES
 from ._figures import FIGURES as FIGURES
+from ._figures import CohortRanking as CohortRanking
+from ._figures import cohort_feature_space_figure as cohort_feature_space_figure
+from ._figures import cohort_ranking as cohort_ranking
+from ._figures import cohort_robustness_figure as cohort_robustness_figure
+from ._figures import figure_files as figure_files
 from ._figures import figure_params as figure_params
 from ._figures import make_figures as make_figures
 from ._figures import save_figure as save_figure

@@ -1,13 +1,18 @@
-"""The seed paper's simulator figures 1–8, its synthetic-IMU figure 9 and its identification
-figure 10 (now a posterior with intervals), regenerated."""
+"""The seed paper's simulator figures 1–8, its synthetic-IMU figure 9, its identification
+figure 10 (now a posterior with intervals) and its advanced-models script's cohort figures 11
+and 12 (its point disturbance index beside the posterior's rank probabilities), regenerated."""
 
 from __future__ import annotations
 
+import functools
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 
 from ..features import channel_features, simulated_channels
 from ..sim import (
@@ -22,7 +27,21 @@ from ..sim import (
     synthetic_session,
 )
 
-__all__ = ["make_figures", "FIGURES", "figure_params", "smoothness_sweep"]
+if TYPE_CHECKING:
+    from ..decide import RankResult
+
+__all__ = [
+    "make_figures",
+    "FIGURES",
+    "COHORT_FIGURES",
+    "figure_files",
+    "figure_params",
+    "smoothness_sweep",
+    "CohortRanking",
+    "cohort_ranking",
+    "cohort_feature_space_figure",
+    "cohort_robustness_figure",
+]
 
 #: File name and caption of each figure, in the paper's numbering.
 FIGURES = {
@@ -36,7 +55,12 @@ FIGURES = {
     8: ("fig8_smoothness_sweep.png", "Recovery smoothness sweep in the multibody surrogate"),
     9: ("fig9_synthetic_vs_mock_real_imu.png", "Hull IMU, synthetic and with mock-real errors"),
     10: ("fig10_identification_posterior.png", "Identification as a posterior, against the truth"),
+    11: ("fig11_cohort_feature_space.png", "Seed cohort feature space: point DRI vs P(top k)"),
+    12: ("fig12_cohort_robustness.png", "Cohort DRI: synthetic vs mock-real, and posterior ranks"),
 }
+#: Figures of the advanced-models script's cohort, drawn for the ``seed`` preset only (its
+#: cohort is the seed preset's: :func:`rowbayes.study.seed_cohort`).
+COHORT_FIGURES = (11, 12)
 
 #: The hull-IMU config fitted in figure 10, per preset (``rowbayes/_data/models``).
 SYSID_CONFIGS = {"seed": "seed_hull_imu", "8+": "eight_hull_imu", "1x": "single_hull_imu"}
@@ -112,8 +136,17 @@ def save_figure(fig, path: Path) -> None:
     _pyplot().close(fig)
 
 
+def figure_files(preset_name: str) -> list[str]:
+    """File names :func:`make_figures` writes for a preset: figures 1–10, and for ``seed`` the
+    cohort figures 11 and 12 too."""
+    return [
+        name for k, (name, _) in FIGURES.items() if preset_name == "seed" or k not in COHORT_FIGURES
+    ]
+
+
 def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = False) -> list[Path]:
-    """Regenerate figures 1–10 as PNGs in ``out_dir``; returns their paths.
+    """Regenerate figures 1–10 as PNGs in ``out_dir``, and for the ``seed`` preset figures 11
+    and 12 (:func:`figure_files`); returns their paths.
 
     Transients use the listing's settings (baseline 20 s at dt = 2 ms, multibody 18 s at
     dt = 4 ms, the first 35 % discarded in the steady-segment plots); the sweeps use the
@@ -122,7 +155,10 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = F
     from rest, clean and with the paper's mock-real bias, drift and noise (PRNG key 7, as the
     listing's ``_mock_real_imu(seed=7)``). Figure 10 fits the preset's hull-IMU config
     (:data:`SYSID_CONFIGS`) to one such session through the pipeline, 2 NUTS chains of 400
-    draws (``quick``: 50), and shows what it identifies against the truth.
+    draws (``quick``: 50), and shows what it identifies against the truth. Figures 11 and 12
+    fit the seed cohort (:func:`cohort_ranking`: 4 chains of 1000 draws, ``quick`` 2 of 50) and
+    set the seed's point disturbance index beside the posterior's ranks; the other presets
+    have no such cohort and skip them.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -142,6 +178,13 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = F
         9: lambda: _imu_figure(pm, name),
         10: lambda: _identification_figure(preset_name, pm, name, 50 if quick else 400),
     }
+    if preset_name == "seed":
+        # one fit for both, made when figure 11 is drawn (after figures 1-10 are written)
+        cohort = functools.cache(
+            lambda: cohort_ranking(**({"chains": 2, "draws": 50} if quick else {}))
+        )
+        draw[11] = lambda: cohort_feature_space_figure(cohort())
+        draw[12] = lambda: cohort_robustness_figure(cohort())
     paths = []
     for k, figure in draw.items():
         paths.append(out / FIGURES[k][0])
@@ -373,4 +416,148 @@ def _smoothness_figure(pm: Params):
         title="Recovery smoothness sweep (steady state)",
     )
     ax.legend(fontsize=8)
+    return fig
+
+
+@dataclass(frozen=True)
+class CohortRanking:
+    """The seed cohort's point disturbance index beside the posterior's ranks (figures 11, 12).
+
+    Attributes
+    ----------
+    athletes : one row per athlete, the posterior's best expected rank first: ``athlete_id``;
+        ``jerk_rms`` [m/s³] and ``recovery_pitch_rms`` [rad], the athlete's means over the
+        mock-real strokes; ``dri_synthetic``, ``dri_mock_real`` [-], the seed's index
+        (:func:`rowbayes.decide.athlete_dri`) of the clean and of the mock-real cohort, and
+        their ranks ``dri_rank_synthetic``, ``dri_rank_mock_real`` (1 = least disturbance);
+        the posterior's ``expected_rank``, ``rank_lo90``, ``rank_hi90`` and ``p_top{k}``.
+    result : :func:`rowbayes.decide.rank_table` of the mock-real cohort's fit.
+    gate_passed : whether that fit passed its diagnostics gate.
+    """
+
+    athletes: pd.DataFrame
+    result: RankResult
+    gate_passed: bool
+
+    @property
+    def outside(self) -> int:
+        """Athletes whose mock-real DRI rank lies outside the posterior's 90 % rank interval."""
+        a = self.athletes
+        return int((~a.dri_rank_mock_real.between(a.rank_lo90, a.rank_hi90)).sum())
+
+    def caption(self) -> str:
+        """What was ranked and whether the fit may be trusted, for a figure's title."""
+        m = self.result.metric
+        gate = "" if self.gate_passed else "; the fit FAILED its diagnostics gate"
+        return f"posterior ranks on {m.name} ({m.better} is better){gate}"
+
+
+def cohort_ranking(
+    *, chains: int = 4, draws: int = 1000, seed: int = 0, top_k: int = 3
+) -> CohortRanking:
+    """Figures 11 and 12's data: the seed cohort's mock-real features as shipped
+    (``samples/seed_cohort_features.csv``) fitted with ``models/seed_hull_imu.toml``
+    (``chains`` × ``draws``, as many warmup draws) and ranked on seconds lost
+    (:func:`rowbayes.decide.rank_table`, which sets the seed's DRI beside the ranks); and
+    the same athletes' clean synthetic IMU through the same pipeline
+    (:func:`rowbayes.study.seed_cohort` with ``mock_real=False``) for the DRI without sensor
+    errors. Each DRI is z-scored over its own cohort's strokes, as the seed's listing does."""
+    from .. import sample_data
+    from ..decide import athlete_dri, rank_table
+    from ..infer import fit_table, load_model_spec
+    from ..study import seed_cohort
+
+    features = pd.read_csv(
+        sample_data("samples/seed_cohort_features.csv"), dtype={"athlete_id": str}
+    )
+    clean, _ = seed_cohort(mock_real=False)
+    spec = load_model_spec(sample_data("models/seed_hull_imu.toml"))
+    fit = fit_table(
+        features, spec, chains=chains, draws=draws, warmup=draws, seed=seed, progress=False
+    )
+    result = rank_table(fit.tree, features=features, top_k=top_k)
+    dri_synthetic, reason = athlete_dri(fit.tree, clean)
+    if dri_synthetic is None:
+        raise ValueError(f"no DRI of the synthetic cohort: {reason}")
+    table = result.table.set_index("athlete_id")
+    means = features.groupby("athlete_id")[["jerk_rms", "recovery_pitch_rms"]].mean()
+    athletes = pd.DataFrame(
+        {
+            "jerk_rms": means.jerk_rms,
+            "recovery_pitch_rms": means.recovery_pitch_rms,
+            "dri_synthetic": dri_synthetic,
+            "dri_mock_real": table.dri_mean,
+            "dri_rank_synthetic": dri_synthetic.rank(method="min").astype(int),
+            "dri_rank_mock_real": table.dri_rank,
+            **{c: table[c] for c in ("expected_rank", "rank_lo90", "rank_hi90", f"p_top{top_k}")},
+        }
+    ).loc[table.index]
+    gate_passed = bool(int(fit.tree.attrs.get("gate_passed", 0)))
+    return CohortRanking(athletes.rename_axis("athlete_id").reset_index(), result, gate_passed)
+
+
+def cohort_feature_space_figure(c: CohortRanking):
+    """Figure 11: the seed's feature-space plot (athlete mean jerk RMS against mean recovery
+    pitch RMS, coloured by the mean DRI), and the same athletes coloured by the posterior's
+    probability of a top-k rank: where the point index spreads the colours, the posterior
+    may not."""
+    a, k = c.athletes, c.result.top_k
+    fig, axs = _pyplot().subplots(1, 2, figsize=(11, 4.3), sharex=True, sharey=True)
+    for ax, column, label, cmap in (
+        (axs[0], "dri_mock_real", "seed DRI, athlete mean (-)", "viridis"),
+        (axs[1], f"p_top{k}", f"posterior P(top {k})", "magma"),
+    ):
+        sc = ax.scatter(a.jerk_rms, a.recovery_pitch_rms, c=a[column], cmap=cmap)
+        fig.colorbar(sc, ax=ax, label=label)
+        ax.set(xlabel="jerk_rms, athlete mean (m/s³)")
+    axs[0].set(ylabel="recovery_pitch_rms, athlete mean (rad)", title="Seed: point DRI")
+    axs[1].set_title(f"Posterior: P(top {k} of {len(a)})")
+    fig.suptitle(f"Seed cohort, mock-real IMU: feature space ({c.caption()})", fontsize=10)
+    return fig
+
+
+def cohort_robustness_figure(c: CohortRanking):
+    """Figure 12: the seed's robustness plot (each athlete's DRI from the clean synthetic IMU
+    against the mock-real one), and per athlete, by the posterior's expected rank, the DRI's
+    point ranks on both against the posterior's expected rank and its 90 % interval."""
+    a = c.athletes
+    n = len(a)
+    fig, axs = _pyplot().subplots(1, 2, figsize=(12, 4.6), width_ratios=(1, 1.6))
+    axs[0].scatter(a.dri_synthetic, a.dri_mock_real, s=16)
+    lim = [
+        min(a.dri_synthetic.min(), a.dri_mock_real.min()),
+        max(a.dri_synthetic.max(), a.dri_mock_real.max()),
+    ]
+    axs[0].plot(lim, lim, "k--", lw=0.8, label="y = x")
+    axs[0].set(
+        xlabel="DRI, synthetic IMU (-)",
+        ylabel="DRI, mock-real IMU (-)",
+        title="Seed: DRI per athlete, synthetic vs mock-real",
+    )
+    axs[0].legend()
+    x = np.arange(n)
+    axs[1].errorbar(
+        x,
+        a.expected_rank,
+        yerr=[a.expected_rank - a.rank_lo90, a.rank_hi90 - a.expected_rank],
+        fmt="o",
+        ms=4,
+        c="0.3",
+        capsize=2,
+        label="posterior expected rank, 90 % interval",
+    )
+    axs[1].plot(x, a.dri_rank_synthetic, "x", c="C0", label="DRI rank, synthetic")
+    axs[1].plot(x, a.dri_rank_mock_real, "+", c="C3", ms=8, label="DRI rank, mock-real")
+    axs[1].set_xticks(x, a.athlete_id, rotation=90, fontsize=6)
+    axs[1].set(
+        xlabel="athlete, by posterior expected rank", ylabel="rank (1 = best)", ylim=(n + 1, 0)
+    )
+    pairs = len(c.result.dri_overconfident)
+    axs[1].set_title(
+        f"{c.outside} of {n} mock-real DRI ranks outside the 90 % interval; the DRI orders "
+        f"{pairs} of {n * (n - 1) // 2} pairs the posterior cannot",
+        fontsize=9,
+    )
+    axs[1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Seed cohort: point DRI ranks vs {c.caption()}", fontsize=10)
     return fig
