@@ -449,7 +449,7 @@ class CohortRanking:
         """What was ranked and whether the fit may be trusted, for a figure's title."""
         m = self.result.metric
         gate = "" if self.gate_passed else "; the fit FAILED its diagnostics gate"
-        return f"posterior ranks on {m.name} ({m.better} is better){gate}"
+        return f"posterior ranks on {m.name}, {m.better} is better{gate}"
 
 
 def cohort_ranking(
@@ -554,10 +554,10 @@ def cohort_robustness_figure(c: CohortRanking):
     )
     pairs = len(c.result.dri_overconfident)
     axs[1].set_title(
-        f"{c.outside} of {n} mock-real DRI ranks outside the 90 % interval; the DRI orders "
-        f"{pairs} of {n * (n - 1) // 2} pairs the posterior cannot",
+        f"{c.outside} of {n} mock-real DRI ranks outside the 90 % interval;\n"
+        f"the DRI orders {pairs} of {n * (n - 1) // 2} pairs the posterior cannot",
         fontsize=9,
     )
-    axs[1].legend(fontsize=7, loc="lower right")
+    axs[1].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=3)
     fig.suptitle(f"Seed cohort: point DRI ranks vs {c.caption()}", fontsize=10)
     return fig
