@@ -503,15 +503,20 @@ def cohort_feature_space_figure(c: CohortRanking):
     may not."""
     a, k = c.athletes, c.result.top_k
     fig, axs = _pyplot().subplots(1, 2, figsize=(11, 4.3), sharex=True, sharey=True)
-    for ax, column, label, cmap in (
-        (axs[0], "dri_mock_real", "seed DRI, athlete mean (-)", "viridis"),
-        (axs[1], f"p_top{k}", f"posterior P(top {k})", "magma"),
+    # the probabilities on their whole scale: a near-uniform posterior must look uniform
+    for ax, column, label, cmap, lo, hi in (
+        (axs[0], "dri_mock_real", "seed DRI, athlete mean (-)", "viridis", None, None),
+        (axs[1], f"p_top{k}", f"posterior P(top {k})", "magma", 0.0, 1.0),
     ):
-        sc = ax.scatter(a.jerk_rms, a.recovery_pitch_rms, c=a[column], cmap=cmap)
+        x, y = a.jerk_rms, a.recovery_pitch_rms
+        sc = ax.scatter(x, y, c=a[column], cmap=cmap, vmin=lo, vmax=hi)
         fig.colorbar(sc, ax=ax, label=label)
         ax.set(xlabel="jerk_rms, athlete mean (m/s³)")
     axs[0].set(ylabel="recovery_pitch_rms, athlete mean (rad)", title="Seed: point DRI")
-    axs[1].set_title(f"Posterior: P(top {k} of {len(a)})")
+    axs[1].set_title(
+        f"Posterior: P(top {k} of {len(a)}), {a[f'p_top{k}'].min():.2f}–"
+        f"{a[f'p_top{k}'].max():.2f} (uniform {k / len(a):.2f})"
+    )
     fig.suptitle(f"Seed cohort, mock-real IMU: feature space ({c.caption()})", fontsize=10)
     return fig
 
