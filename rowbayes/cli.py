@@ -242,7 +242,7 @@ def _demo_steps() -> dict:
     from .report import figure_files
 
     figures = [f"{d}/{n}" for d, preset in _DEMO_FIGURES.items() for n in figure_files(preset)]
-    study = [f"{_DEMO_STUDY}/summary.md", f"{_DEMO_STUDY}/summary.json"]
+    study = [f"{_DEMO_STUDY}/{n}" for n in ("identifiability.csv", "summary.md", "summary.json")]
     return {
         "figures": (_demo_figures, figures, ()),
         "steady state": (_demo_steady_state, ["steady_state_summary.csv"], ()),
@@ -253,7 +253,11 @@ def _demo_steps() -> dict:
         "rank": (_demo_rank, ["ranks.csv", "ranks.pairwise.csv"], ("fit",)),
         "lineup": (_demo_lineup, ["lineups.csv"], ("fit",)),
         "identifiability": (_demo_identifiability, study, ("analyze cohort",)),
-        "report": (_demo_report, ["report.html"], ("analyze cohort", "fit", "rank", "lineup")),
+        "report": (
+            _demo_report,
+            ["report.html"],
+            ("analyze cohort", "fit", "rank", "lineup", "identifiability"),
+        ),
     }
 
 
@@ -558,6 +562,8 @@ def _demo_report(out: Path, data: Path, quick: bool) -> None:
     if (out / "lineups.csv").is_file():
         argv += ["--lineups", str(out / "lineups.csv")]
     argv += ["--features", str(out / "demo_cohort_features.csv")]
+    if (out / _DEMO_STUDY / "identifiability.csv").is_file():
+        argv += ["--design", str(out / _DEMO_STUDY)]
     _demo_command([*argv, "--out", str(out / "report.html"), "--force"])
 
 
@@ -1085,7 +1091,8 @@ def _cmd_report(args) -> int:
     if args.ranks:
         r = Path(args.ranks)
         pairwise = str(r.with_name(f"{r.stem}.pairwise{r.suffix}"))
-    inputs = [args.posterior, args.ranks, pairwise, args.lineups, args.features]
+    design_table = str(Path(args.design) / "identifiability.csv") if args.design else None
+    inputs = [args.posterior, args.ranks, pairwise, args.lineups, args.features, design_table]
     for given in inputs:
         if given:
             _distinct_inputs([given], out)
@@ -1112,7 +1119,20 @@ def _cmd_report(args) -> int:
     if args.features:
         features, _ = _fit_inputs([args.features], out, ["quality", "stroke_rate_spm"])
         sources["features"] = args.features
-    html = report_html(tree, ranks=ranks, lineups=lineups, features=features, sources=sources)
+    design = None
+    if args.design:
+        table = Path(args.design) / "identifiability.csv"
+        if not Path(args.design).is_dir() or not table.is_file():
+            raise InputError(
+                "no identifiability.csv in the folder",
+                path=args.design,
+                fix="give the folder that `rowbayes design identifiability --out` wrote",
+            )
+        design = _read_result_table(str(table), "design table")
+        sources["design"] = str(table)
+    html = report_html(
+        tree, ranks=ranks, lineups=lineups, features=features, design=design, sources=sources
+    )
     atomic_write(out, lambda tmp: tmp.write_text(html, encoding="utf-8"), force=args.force)
     print(
         f"wrote {out} ({len(html) / 1e6:.1f} MB, self-contained: open it in a browser)",
@@ -1941,8 +1961,8 @@ def _add_report(sub) -> None:
         "that reads a posterior file from `rowbayes fit`: the diagnostics gate in words, each "
         "athlete's estimates with 90 %% intervals and identifiability verdicts, rank "
         "probabilities (from --ranks, else ranked here on seconds lost), lineups (from "
-        "--lineups), posterior predictive checks against the measured strokes and the data "
-        "cleaning per file (from --features).",
+        "--lineups), posterior predictive checks against the measured strokes, what each "
+        "sensor set can tell (from --design) and the data cleaning per file (from --features).",
     )
     r.add_argument("posterior", metavar="POSTERIOR", help="posterior file (.nc)")
     r.add_argument(
@@ -1957,6 +1977,11 @@ def _add_report(sub) -> None:
         metavar="FILE",
         help="the features table from `rowbayes analyze` the posterior was fitted to, for the "
         "data-cleaning summary per file",
+    )
+    r.add_argument(
+        "--design",
+        metavar="DIR",
+        help="the folder of `rowbayes design identifiability`: what each sensor set can tell",
     )
     r.add_argument("--out", required=True, help="output .html")
     r.add_argument("--force", action="store_true", help="overwrite an existing output")

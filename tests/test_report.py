@@ -101,6 +101,9 @@ def files(tmp_path_factory):
     assert main(["rank", str(post), "--out", str(ranks)]) == 0
     lineups = root / "lineups.csv"
     assert main(["lineup", str(post), "--boat", "2x", "--top", "3", "--out", str(lineups)]) == 0
+    design = root / "design"
+    argv = ["design", "identifiability", "--model", MODEL, "--table", str(features)]
+    assert main([*argv, "--sensors", "config,hull_imu_gps", "--out", str(design)]) == 0
     return {
         "root": root,
         "tree": tree,
@@ -108,6 +111,7 @@ def files(tmp_path_factory):
         "features": features,
         "ranks": ranks,
         "lineups": lineups,
+        "design": design,
     }
 
 
@@ -117,6 +121,7 @@ def full_report(files):
     out = files["root"] / "full.html"
     args = ["report", str(files["post"]), "--ranks", str(files["ranks"])]
     args += ["--lineups", str(files["lineups"]), "--features", str(files["features"])]
+    args += ["--design", str(files["design"])]
     assert main([*args, "--out", str(out)]) == 0
     return out
 
@@ -163,8 +168,8 @@ def test_the_report_is_one_file_that_loads_nothing(files, full_report):
         assert f'id="{key}"' in html
         assert f"<h2>{escape(heading)}</h2>" in html
     images = _images(html)
-    # five parameter forests, heat map, metric forest, pairwise matrix, lineups, PPC
-    assert len(images) == 10
+    # five parameter forests, heat map, metric forest, pairwise matrix, lineups, PPC, design
+    assert len(images) == 11
     assert {_decode_image(uri) for uri in images} == {"png"}
     assert html.count("<img") == len(images)
 
@@ -204,7 +209,7 @@ def test_diagnostics_predictive_checks_and_cleaning_in_words(full_report):
     diag = html.split('id="diagnostics"')[1].split('id="cohort"')[0]
     assert "Passed (nuts, 4 chains × 300 draws)" in diag
     assert diag.count(">passed<") == 5 and "FAILED" not in diag
-    ppc = html.split('id="ppc"')[1].split('id="cleaning"')[0]
+    ppc = html.split('id="ppc"')[1].split("</section>")[0]
     assert "the strokes the model was fitted to" in ppc
     assert ppc.count("<tr>") == 1 + 5  # header and one row per observed feature
     cleaning = html.split('id="cleaning"')[1]
@@ -295,7 +300,17 @@ def _bad_inputs(files, tmp):
         ("lineups column", ["report", post, "--lineups", str(lineups)], "lineups_bad.csv"),
         ("features of others", ["report", post, "--features", str(feats)], "feats_other.csv"),
         ("missing lineups", ["report", post, "--lineups", str(tmp / "no.csv")], "no.csv"),
+        ("no design table", ["report", post, "--design", str(tmp)], str(tmp)),
+        ("design column", ["report", post, "--design", str(_bad_design(files, tmp))], "bad"),
     ]
+
+
+def _bad_design(files, tmp):
+    folder = tmp / "bad_design"
+    folder.mkdir(exist_ok=True)
+    t = pd.read_csv(files["design"] / "identifiability.csv")
+    t.drop(columns="sd_ratio").to_csv(folder / "identifiability.csv", index=False)
+    return folder
 
 
 def test_bad_inputs_exit_2_with_one_line_naming_the_file(files, tmp_path, capsys):
@@ -443,3 +458,21 @@ def test_a_posterior_rank_refuses_is_reported_as_not_ranked(files, tmp_path, cap
     out = tmp_path / "report.html"
     assert main(["report", str(wandered), "--out", str(out)]) == 0
     assert f"Not ranked: {refusal}" in unescape(out.read_text(encoding="utf-8"))
+
+
+def test_the_design_study_says_what_each_sensor_set_can_tell(files, full_report):
+    """The report's design section: one row per sensor set and parameter of the study, its
+    verdict badge (α a PRIOR cell: hull IMU does not measure it) and predicted sd ratio, as
+    the study's table has them, and the study's figure."""
+    html = full_report.read_text()
+    section = html.split('<section id="design">')[1].split("</section>")[0]
+    study = pd.read_csv(files["design"] / "identifiability.csv")
+    assert set(study.sensors) == {"config", "hull_imu_gps"}
+    rows = re.findall(r"<tr>(.*?)</tr>", section)[1:]
+    assert len(rows) == len(study)
+    for row, r in zip(rows, study.itertuples(), strict=True):
+        assert f">{r.sensors}<" in row and f"{r.sd_ratio:.2g}" in row
+    alpha = study[study.parameter == "alpha"]
+    assert (alpha.verdict == "prior").all(), alpha
+    assert section.count("PRIOR · not measured") >= len(alpha)
+    assert len(_images(section)) == 1

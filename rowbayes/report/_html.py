@@ -20,7 +20,7 @@ from ._figures import _pyplot
 from ._lineups import lineup_bars
 from ._ranks import metric_forest, pairwise_matrix, rank_heatmap
 
-__all__ = ["report_html", "REPORT_SECTIONS", "VERDICT_WORDS"]
+__all__ = ["report_html", "REPORT_SECTIONS", "VERDICT_WORDS", "DESIGN_COLUMNS"]
 
 #: Section ids and headings, in page order.
 REPORT_SECTIONS = {
@@ -30,8 +30,11 @@ REPORT_SECTIONS = {
     "ranks": "Ranks",
     "lineups": "Lineups",
     "ppc": "Posterior predictive checks: does the model reproduce the strokes?",
+    "design": "What the sensors can tell (design study)",
     "cleaning": "Data cleaning",
 }
+#: Columns of ``rowbayes design identifiability``'s ``identifiability.csv`` the report reads.
+DESIGN_COLUMNS = ("sensors", "parameter", "verdict", "sd_ratio", "sd_ratio_q10", "sd_ratio_q90")
 
 #: What each identifiability verdict means, in words (docs/inference.md#what-the-data-can-tell).
 VERDICT_WORDS = {
@@ -93,6 +96,7 @@ def report_html(
     ranks: tuple[pd.DataFrame, pd.DataFrame] | None = None,
     lineups: pd.DataFrame | None = None,
     features: pd.DataFrame | None = None,
+    design: pd.DataFrame | None = None,
     sources: dict[str, str] | None = None,
 ) -> str:
     """The report of a posterior file (from ``rowbayes fit``) as one HTML document.
@@ -105,8 +109,10 @@ def report_html(
     lineups : ``rowbayes lineup``'s table; ``None``: the section says how to make one.
     features : the features table from ``rowbayes analyze`` (quality flags per stroke), for the
         data-cleaning summary per file; ``None``: the section says it is not available.
+    design : ``identifiability.csv`` of ``rowbayes design identifiability`` (what each sensor
+        set identifies, before any fit); ``None``: the section says how to make one.
     sources : file names shown on the page and named in errors: keys ``posterior``,
-        ``ranks``, ``pairwise``, ``lineups``, ``features``.
+        ``ranks``, ``pairwise``, ``lineups``, ``features``, ``design``.
 
     Raises :class:`~rowbayes._errors.InputError` for tables that are not what those commands
     write or that belong to other athletes than the posterior's.
@@ -142,6 +148,7 @@ def report_html(
     # the given tables first, before any work on them
     lineup_table = None if lineups is None else _check_lineups(lineups, athletes, sources)
     flags = None if features is None else _check_features(features, athletes, sources)
+    design = None if design is None else _check_design(design, sources)
     rank_part = _ranks(tree, ranks, athletes, verdicts, sources)
     ppc = _ppc(tree)
     body = [
@@ -152,6 +159,7 @@ def report_html(
         rank_part["html"],
         _lineups_section(lineup_table, verdicts, sources),
         ppc["html"],
+        _design_section(design, spec),
         _cleaning_section(features, flags, athletes, spec, sources),
     ]
     title = f"rowbayes report: {name}"
@@ -188,7 +196,8 @@ def _fmt(x, digits: int = 3) -> str:
 
 
 def _section(key: str, *parts: str) -> str:
-    return f'<section id="{key}">\n<h2>{escape(REPORT_SECTIONS[key])}</h2>\n' + "\n".join(parts)
+    head = f'<section id="{key}">\n<h2>{escape(REPORT_SECTIONS[key])}</h2>\n'
+    return head + "\n".join(parts) + "\n</section>"
 
 
 def _para(text: str, cls: str = "") -> str:
@@ -954,3 +963,79 @@ def _cleaning_section(features, q, athletes, spec, sources) -> str:
         ),
     ]
     return _section("cleaning", *parts)
+
+
+# --- design study -----------------------------------------------------------------------------
+
+
+def _check_design(design: pd.DataFrame, sources) -> pd.DataFrame:
+    """The design study's table, or an InputError naming the file: it must have
+    :data:`DESIGN_COLUMNS`, a known verdict and a finite sd ratio in every row."""
+    name = sources.get("design", "design table")
+    missing = [c for c in DESIGN_COLUMNS if c not in design.columns]
+    if missing:
+        raise InputError(
+            f"not a `rowbayes design identifiability` table: no column {missing[0]}",
+            path=name,
+            fix="give the folder that `rowbayes design identifiability --out` wrote",
+        )
+    for c in ("sd_ratio", "sd_ratio_q10", "sd_ratio_q90"):
+        values = pd.to_numeric(design[c], errors="coerce")
+        bad = np.flatnonzero(~np.isfinite(values.to_numpy(float)))
+        if bad.size:
+            raise InputError(f"row {bad[0] + 1}, column {c}: not a number", path=name)
+    unknown = sorted(set(design.verdict.astype(str)) - set(VERDICT_WORDS))
+    if unknown:
+        raise InputError(f"unknown verdict {unknown[0]!r} in column verdict", path=name)
+    return design
+
+
+def _design_section(design: pd.DataFrame | None, spec) -> str:
+    """Per sensor set and parameter: the design study's verdict and predicted posterior sd
+    over the prior's (10–90 % over its design points), with the study's bar figure."""
+    if design is None:
+        return _section(
+            "design",
+            _para(
+                "No design study given. `rowbayes design identifiability --model CONFIG "
+                "--table FEATURES --out DIR`, then `--design DIR` here, says what each sensor "
+                "set (hull IMU, + GPS, + oarlock power, a phone) can identify before the next "
+                "session is recorded.",
+                "small",
+            ),
+        )
+    from ._design import sd_ratio_figure
+
+    rows = []
+    for r in design.itertuples():
+        verdict = str(r.verdict)
+        ratio = (
+            f"{_fmt(r.sd_ratio, 2)} "
+            f'<span class="ci">[{_fmt(r.sd_ratio_q10, 2)}, {_fmt(r.sd_ratio_q90, 2)}]</span>'
+        )
+        half = getattr(r, "strokes_for_half", np.nan)
+        rows.append(
+            [
+                escape(str(r.sensors)),
+                escape(_LABELS.get(str(r.parameter), str(r.parameter))),
+                (_badge(verdict), "flag" if verdict in NOT_MEASURED else ""),
+                (ratio, "flag" if verdict in NOT_MEASURED else "num"),
+                (escape(_fmt(half, 3)) if pd.notna(half) else "never (≤ 10 000)", "num"),
+                escape(str(getattr(r, "reason", "") or "")),
+            ]
+        )
+    header = ["sensors", "parameter", "verdict", "predicted sd / prior sd [10–90 %]"]
+    header += ["strokes per athlete to halve the prior sd", "why"]
+    fig = sd_ratio_figure(design)
+    return _section(
+        "design",
+        _para(
+            f"Before any fit: what each sensor set can tell about {spec.name}'s parameters, "
+            "from the simulator's sensitivities, the stroke noise and the error budget "
+            "(linearised; rowbayes design identifiability). A ratio near 1 means the data "
+            "leave the prior as it was: such a parameter is not measured by that sensor set, "
+            "however many strokes are recorded."
+        ),
+        _table(header, rows),
+        _img(_png(fig), "predicted posterior sd over the prior's per parameter and sensor set"),
+    )
