@@ -344,7 +344,8 @@ def _notes(tree, athletes, measured, spec) -> list[str]:
 
 #: The grid of the noise sd σ [log-speed] on which the joint fit integrates it: log-spaced,
 #: cells 0.5 % wide, from far below any boat's timing noise to 6 prior sds.
-SIGMA_GRID = np.exp(np.arange(np.log(1e-5), np.log(0.3), 0.005))
+_GRID_STEP = 0.005
+SIGMA_GRID = np.exp(np.arange(np.log(1e-5), np.log(0.3), _GRID_STEP))
 
 
 def _prior_state(prior: EffectPrior, pieces_n: int, shells_n: int, lanes_n: int):
@@ -366,7 +367,7 @@ def _prior_state(prior: EffectPrior, pieces_n: int, shells_n: int, lanes_n: int)
     return mean, cov
 
 
-def _design(pieces, data: dict, sizes) -> np.ndarray:
+def _design(data: dict, sizes) -> np.ndarray:
     """[row, state]: each boat-row's log-speed − μ = row · (a, conditions, shells, lanes)."""
     pieces_n, shells_n, lanes_n, _ = sizes
     parts = [data["crew"], np.eye(pieces_n)[data["piece"]]]
@@ -391,7 +392,7 @@ def fit_joint(pieces, prior: EffectPrior, *, chains: int = 4, draws: int = 1000,
     """
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
 
-    from ._seatrace import SeatraceFit, effect_seconds, seatrace_data
+    from ._seatrace import SeatraceFit, _index, effect_seconds, seatrace_data
 
     rng = np.random.default_rng(seed)
     n_athletes = len(prior.athletes)
@@ -408,31 +409,17 @@ def fit_joint(pieces, prior: EffectPrior, *, chains: int = 4, draws: int = 1000,
         seat_boat(pieces, boat=prior.boat)
         data, sizes = seatrace_data(pieces)
         pieces_n, shells_n, lanes_n, _ = sizes
-        x = _design(pieces, data, sizes)
+        x = _design(data, sizes)
         m, p = _prior_state(prior, pieces_n, shells_n, lanes_n)
-        resid = np.log(pieces.speed) - data["mu"] - x @ m
+        y = np.log(pieces.speed) - data["mu"]
         lam, u = np.linalg.eigh(x @ p @ x.T)
         lam = np.clip(lam, 0.0, None)
-        r2 = (u.T @ resid) ** 2
-        var = lam[None, :] + SIGMA_GRID[:, None] ** 2  # [grid, row]
-        log_post = -0.5 * np.sum(np.log(var) + r2 / var, axis=1)
-        s0 = SEATRACE_PRIORS["sigma"]
-        log_post += -0.5 * (SIGMA_GRID / s0) ** 2 + np.log(SIGMA_GRID)  # × σ: a log grid
-        w = np.exp(log_post - log_post.max())
-        if w[0] > 1e-9 or w[-1] > 1e-9:
-            raise InputError(
-                "the pieces' noise sd is at the end of the range the joint fit integrates "
-                f"over ({SIGMA_GRID[0]:.0e}-{SIGMA_GRID[-1]:.1f} in log-speed)",
-                path=pieces.source,
-                fix="check the piece times (a boat timed twice, or a wrong distance)",
-            )
-        cell = rng.choice(len(SIGMA_GRID), size=total, p=w / w.sum())
-        sigma = SIGMA_GRID[cell] * np.exp(0.005 * (rng.random(total) - 0.5))
+        sigma = _sigma_draws((u.T @ (y - x @ m)) ** 2, lam, total, rng, pieces.source)
         root = _psd_root(p)
         beta0 = m + rng.standard_normal((total, len(m))) @ root.T
-        eps = sigma[:, None] * rng.standard_normal((total, len(resid)))
+        eps = sigma[:, None] * rng.standard_normal((total, len(y)))
         gain = p @ x.T @ u  # [state, row] in the eigenbasis
-        innovation = (resid + x @ m)[None, :] - beta0 @ x.T - eps  # y − μ − X β₀ − ε
+        innovation = y[None, :] - beta0 @ x.T - eps  # y − μ − X β₀ − ε
         v = innovation @ u / (lam[None, :] + sigma[:, None] ** 2)
         beta = beta0 + v @ gain.T
         a = beta[:, :n_athletes]
@@ -441,8 +428,8 @@ def fit_joint(pieces, prior: EffectPrior, *, chains: int = 4, draws: int = 1000,
         i += shells_n if shells_n > 1 else 0
         lane = beta[:, i : i + lanes_n] if lanes_n > 1 else None
         mean_speed = float(pieces.speed.mean())
-        shells = tuple(dict.fromkeys(map(str, pieces.boat))) if shells_n > 1 else ()
-        lanes = tuple(dict.fromkeys(map(str, pieces.lane))) if lanes_n > 1 else ()
+        shells = _index(pieces.boat)[1] if shells_n > 1 else ()
+        lanes = _index(pieces.lane)[1] if lanes_n > 1 else ()
     by_chain = lambda z: None if z is None else z.reshape(chains, draws, *z.shape[1:])  # noqa: E731
     a = by_chain(a)
     time_2k = RACE_DISTANCE / mean_speed
@@ -466,6 +453,27 @@ def fit_joint(pieces, prior: EffectPrior, *, chains: int = 4, draws: int = 1000,
         lane=by_chain(lane),
         model="joint",
     )
+
+
+def _sigma_draws(r2: np.ndarray, lam: np.ndarray, n: int, rng, source) -> np.ndarray:
+    """``n`` draws of the noise sd σ from its posterior on :data:`SIGMA_GRID`: the marginal
+    likelihood of the residuals whose squares in the eigenbasis of X P Xᵀ are ``r2`` (its
+    eigenvalues ``lam``), times σ's HalfNormal prior and σ (the grid is logarithmic), then
+    uniform on log σ within the drawn cell. An InputError when the posterior reaches an end
+    of the grid."""
+    var = lam[None, :] + SIGMA_GRID[:, None] ** 2  # [grid, row]
+    log_post = -0.5 * np.sum(np.log(var) + r2 / var, axis=1)
+    log_post += -0.5 * (SIGMA_GRID / SEATRACE_PRIORS["sigma"]) ** 2 + np.log(SIGMA_GRID)
+    w = np.exp(log_post - log_post.max())
+    if w[0] > 1e-9 or w[-1] > 1e-9:
+        raise InputError(
+            "the pieces' noise sd is at the end of the range the joint fit integrates over "
+            f"({SIGMA_GRID[0]:.0e}-{SIGMA_GRID[-1]:.1f} in log-speed)",
+            path=source,
+            fix="check the piece times (a boat timed twice, or a wrong distance)",
+        )
+    cell = rng.choice(len(SIGMA_GRID), size=n, p=w / w.sum())
+    return SIGMA_GRID[cell] * np.exp(_GRID_STEP * (rng.random(n) - 0.5))
 
 
 def _psd_root(cov: np.ndarray) -> np.ndarray:
