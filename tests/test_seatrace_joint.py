@@ -191,9 +191,11 @@ def test_the_command_fits_the_joint_model_and_says_what_the_imu_lacks(squad, tmp
     out = tmp_path / "out"
     argv = ["seatrace", str(tmp_path / "pieces.csv"), "--posterior", str(tmp_path / "imu.nc")]
     argv += ["--rate", str(RATE), "--chains", "2", "--draws", "300", "--warmup", "300"]
-    assert main([*argv, "--out", str(out)]) == 0
+    plan = ["--plan", "1", "--plan-replicates", "500"]
+    assert main([*argv, *plan, "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert text.startswith("joint model")
+    assert (out / "plan.csv").is_file()  # the planner plans from the joint posterior
     assert f"no IMU data for 1 of {N} athletes ({IDS[-1]})" in text
     effects = pd.read_csv(out / "effects.csv")
     assert effects.set_index("athlete_id").imu_data.to_dict() == {a: a != IDS[-1] for a in IDS}
