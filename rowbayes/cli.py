@@ -975,7 +975,7 @@ def _cmd_seatrace(args) -> int:
     inputs = [args.pieces, *(f for f in (args.sides, args.posterior) if f)]
     for name in (*files, *figures):
         _distinct_inputs(inputs, out / name)
-    if (args.boat or args.rate) and not args.posterior:
+    if (args.boat is not None or args.rate is not None) and not args.posterior:
         raise InputError("--boat and --rate set the joint model's crews", fix="add --posterior")
     sides = _read_sides(args.sides) if args.sides else None
     pieces = read_pieces(args.pieces, squad=sides, squad_source=args.sides)
