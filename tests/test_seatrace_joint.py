@@ -221,6 +221,11 @@ def test_seatrace_table_with_the_imu_prior_ranks_and_compares(squad, tmp_path):
     assert result.fit.model == "joint"
     assert set(result.ranks.athlete_id) == set(IDS)
     assert {"imu_effect_mean_s", "imu_effect_sd_s", "imu_data"} <= set(result.effects)
+    # the pieces-only additive model beside it, and a NOTE exactly when the joint is wider
+    e = result.effects
+    assert (e.additive_effect_sd_s > 0).all()
+    wider = e.effect_sd_s.mean() > e.additive_effect_sd_s.mean()
+    assert any("wider than the pieces-only" in n for n in result.notes) == wider
     assert len(result.classic) == N
 
 

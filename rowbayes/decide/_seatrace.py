@@ -433,7 +433,8 @@ def seatrace_table(
 
     ``prior``: an :class:`~rowbayes.decide.EffectPrior` from an IMU posterior
     (:func:`~rowbayes.decide.effect_prior`): the joint model, whose effects table also shows
-    what the IMU posterior alone says (``imu_*`` columns)."""
+    what the IMU posterior alone says (``imu_*`` columns) and the additive model on the
+    pieces alone (``additive_*``, a second fit)."""
     groups = _groups(sorted(pieces.athletes), sides)
     smallest = min(len(m) for m in groups.values())
     if top_k >= smallest:
@@ -467,11 +468,18 @@ def seatrace_table(
             "a_mean": fit.athlete.reshape(e.shape).mean(0),
         }
     )
+    notes = []
     if prior is not None:
         alone = fit_seatrace(None, chains=1, draws=4000, seed=seed, prior=prior).effect_s[0]
         effects["imu_data"] = [a in prior.measured for a in fit.athletes]
         effects["imu_effect_mean_s"] = alone.mean(0)
         effects["imu_effect_sd_s"] = alone.std(0)
+        # the pieces alone, beside: the additive model learns the squad's spread from them
+        base = fit_seatrace(pieces, chains=chains, draws=draws, warmup=warmup, seed=seed)
+        b = base.effect_s.reshape(-1, len(base.athletes))
+        effects["additive_effect_mean_s"] = b.mean(0)
+        effects["additive_effect_sd_s"] = b.std(0)
+        notes = [*prior.notes, *_joint_notes(effects)]
     if sides is not None:
         effects.insert(1, "side", [sides[a] for a in fit.athletes])
 
@@ -500,8 +508,24 @@ def seatrace_table(
     swaps.loc[swaps.swing_s == 0, "posterior"] = "no margin"
 
     classic = _classic(matrix, swaps, rankings, sides)
-    notes = () if prior is None else prior.notes
-    return SeatraceResult(fit, rankings, ranks, effects, pairwise, classic, swaps, top_k, notes)
+    return SeatraceResult(
+        fit, rankings, ranks, effects, pairwise, classic, swaps, top_k, tuple(notes)
+    )
+
+
+def _joint_notes(effects: pd.DataFrame) -> list[str]:
+    """A NOTE when the joint posterior is wider, on average, than the pieces-only additive
+    model's: the IMU fit's population is then wider than the spread the pieces show."""
+    joint, additive = effects.effect_sd_s.mean(), effects.additive_effect_sd_s.mean()
+    if joint <= additive:
+        return []
+    return [
+        f"NOTE: the joint effects are wider than the pieces-only additive model's (mean sd "
+        f"{joint:.2f} s against {additive:.2f} s, effects.csv additive_*): the IMU fit's "
+        f"population of athletes (mean sd {effects.imu_effect_sd_s.mean():.2f} s alone) is "
+        "wider than the squad's spread the pieces show; the additive model learns that spread "
+        "from the pieces, the joint model keeps the IMU fit's"
+    ]
 
 
 def _classic(matrix, swaps, rankings, sides) -> pd.DataFrame:
