@@ -309,3 +309,36 @@ def test_a_replicate_through_the_pipeline_is_what_analyze_file_reads(spec, tmp_p
     np.testing.assert_allclose(obs[0][mask[0]], want[mask[0]], rtol=1e-6)
     assert losses["strokes_lost"][0] == 0
     assert losses["cells_masked"][0] == int((data.mask & ~mask[0]).sum())
+
+
+def test_a_study_of_unconverged_replicates_says_its_ranks_are_not_calibration():
+    """More than a tenth of the replicates with R-hat above 1.05: summary.md warns that the
+    ranks measure the short chains; none or few: no warning."""
+    from rowbayes.infer import load_model_spec
+    from rowbayes.study._sbc_report import (
+        _markdown,
+        _summary,
+        coverage_table,
+        replicates_table,
+        uniformity_table,
+    )
+
+    rng = np.random.default_rng(0)
+    spec = load_model_spec("models/seed_hull_imu.toml")
+    for unconverged, warned in ((0, False), (1, False), (5, True)):
+        rows = []
+        for rep in range(10):
+            for q in ("alpha", "beta"):
+                rank = int(rng.integers(0, 11))
+                row = {"replicate": rep, "quantity": q, "athlete": "A01", "rank": rank}
+                row |= {"n_ranks": 10, "pit": (rank + 0.5) / 11, "z": rng.normal()}
+                row |= {f"covered_{lv}": bool(rng.random() < lv / 100) for lv in (50, 80, 90, 95)}
+                row |= {"contraction": 0.5, "divergences": 0, "ess_min": 100.0}
+                row["rhat_max"] = 1.2 if rep < unconverged else 1.004
+                rows.append(row)
+        ranks = pd.DataFrame(rows)
+        reps = replicates_table(ranks)
+        summary = _summary(uniformity_table(ranks), coverage_table(ranks), reps)
+        assert summary["replicates_unconverged"] == unconverged
+        text = _markdown(summary, spec, reps, False)
+        assert ("WARNING: " in text) == warned, text

@@ -10,6 +10,9 @@ from ._sbc import LEVELS, LOG_LIKELIHOOD, METRIC, binomial_range, pit_uniformity
 
 __all__ = ["coverage_table", "uniformity_table", "replicates_table", "write_sbc_outputs"]
 
+#: A replicate whose largest R-hat exceeds this has not mixed (the fit's gate asks 1.01).
+UNCONVERGED_RHAT = 1.05
+
 #: The coverage table's binomial range: the central 99 % of covered counts at nominal rate.
 COVERAGE_RANGE = 0.99
 #: Rank-uniformity p-values below this read as "not uniform" in the summary.
@@ -115,6 +118,7 @@ def _summary(uniformity: pd.DataFrame, coverage: pd.DataFrame, reps: pd.DataFram
         "divergences": int(reps["divergences"].sum()),
         "replicates_with_divergences": int((reps["divergences"] > 0).sum()),
         "rhat_max": float(reps["rhat_max"].max()),
+        "replicates_unconverged": int((reps["rhat_max"] > UNCONVERGED_RHAT).sum()),
     }
 
 
@@ -186,6 +190,14 @@ def _markdown(
         f"{summary['replicates_with_divergences']} of {summary['replicates']} replicates; "
         f"largest R-hat {summary['rhat_max']:.3f}.",
     ]
+    bad = summary["replicates_unconverged"]
+    if 10 * bad > summary["replicates"]:  # more than a tenth
+        lines.append(
+            f"WARNING: {bad} of {summary['replicates']} replicates have R-hat above "
+            f"{UNCONVERGED_RHAT}: their chains had not mixed, so the ranks and coverage above "
+            "measure the short chains as much as the model; rerun with more --draws and "
+            "--warmup before reading them as calibration."
+        )
     if METRIC in summary["test_quantities"]:
         lines.append(
             f"`{METRIC}` is the ranking metric (seconds lost per 2000 m at the preset's rate "
