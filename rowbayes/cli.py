@@ -1377,8 +1377,8 @@ def _add_figures(sub) -> None:
     f.add_argument(
         "--quick",
         action="store_true",
-        help="the fits of figures 10-12 with 50 draws (a smoke test; the figures say when "
-        "the fit failed its diagnostics gate)",
+        help="the fits of figures 10-12 with 50 draws, 11-12 on every third athlete (a smoke "
+        "test; the figures say when the fit failed its diagnostics gate)",
     )
     f.set_defaults(func=_cmd_figures)
 

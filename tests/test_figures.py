@@ -1,6 +1,7 @@
 """Figures 11 and 12: the seed cohort's point disturbance index beside the posterior's ranks.
 
-One small fit of the cohort (2 chains of 50 draws) serves every test here."""
+One small fit of the cohort (every third athlete, 2 chains of 50 draws, as `figures --quick`)
+serves every test here."""
 
 from pathlib import Path
 
@@ -22,13 +23,13 @@ TRUTH = pd.read_csv(Path(__file__).parents[1] / "data" / "seed_cohort_truth.csv"
 
 @pytest.fixture(scope="module")
 def cohort():
-    return cohort_ranking(chains=2, draws=50)
+    return cohort_ranking(chains=2, draws=50, every=3)  # as `figures --quick`: 12 athletes
 
 
 def test_cohort_ranking_sets_the_seeds_ranks_beside_the_posteriors(cohort):
     a, k = cohort.athletes, cohort.result.top_k
-    # the synthetic and the mock-real DRI are of the same athletes: the cohort's 36
-    assert sorted(a.athlete_id) == sorted(TRUTH.athlete_id) and a.athlete_id.is_unique
+    # the synthetic and the mock-real DRI are of the same athletes: every third of the 36
+    assert sorted(a.athlete_id) == sorted(TRUTH.athlete_id)[::3] and a.athlete_id.is_unique
     assert (
         a[["dri_synthetic", "dri_mock_real", "jerk_rms", "recovery_pitch_rms"]]
         .notna()

@@ -156,7 +156,8 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = F
     listing's ``_mock_real_imu(seed=7)``). Figure 10 fits the preset's hull-IMU config
     (:data:`SYSID_CONFIGS`) to one such session through the pipeline, 2 NUTS chains of 400
     draws (``quick``: 50), and shows what it identifies against the truth. Figures 11 and 12
-    fit the seed cohort (:func:`cohort_ranking`: 4 chains of 1000 draws, ``quick`` 2 of 50) and
+    fit the seed cohort (:func:`cohort_ranking`: 4 chains of 1000 draws; ``quick``: 2 of 50 on
+    every third athlete) and
     set the seed's point disturbance index beside the posterior's ranks; the other presets
     have no such cohort and skip them.
     """
@@ -181,7 +182,7 @@ def make_figures(out_dir: str | Path, preset_name: str = "seed", quick: bool = F
     if preset_name == "seed":
         # one fit for both, made when figure 11 is drawn (after figures 1-10 are written)
         cohort = functools.cache(
-            lambda: cohort_ranking(**({"chains": 2, "draws": 50} if quick else {}))
+            lambda: cohort_ranking(**({"chains": 2, "draws": 50, "every": 3} if quick else {}))
         )
         draw[11] = lambda: cohort_feature_space_figure(cohort())
         draw[12] = lambda: cohort_robustness_figure(cohort())
@@ -453,7 +454,7 @@ class CohortRanking:
 
 
 def cohort_ranking(
-    *, chains: int = 4, draws: int = 1000, seed: int = 0, top_k: int = 3
+    *, chains: int = 4, draws: int = 1000, seed: int = 0, top_k: int = 3, every: int = 1
 ) -> CohortRanking:
     """Figures 11 and 12's data: the seed cohort's mock-real features as shipped
     (``samples/seed_cohort_features.csv``) fitted with ``models/seed_hull_imu.toml``
@@ -461,7 +462,8 @@ def cohort_ranking(
     (:func:`rowbayes.decide.rank_table`, which sets the seed's DRI beside the ranks); and
     the same athletes' clean synthetic IMU through the same pipeline
     (:func:`rowbayes.study.seed_cohort` with ``mock_real=False``) for the DRI without sensor
-    errors. Each DRI is z-scored over its own cohort's strokes, as the seed's listing does."""
+    errors. Each DRI is z-scored over its own cohort's strokes, as the seed's listing does.
+    ``every``: only every k-th athlete of the cohort (a smaller, quicker fit)."""
     from .. import sample_data
     from ..decide import athlete_dri, rank_table
     from ..infer import fit_table, load_model_spec
@@ -471,6 +473,9 @@ def cohort_ranking(
         sample_data("samples/seed_cohort_features.csv"), dtype={"athlete_id": str}
     )
     clean, _ = seed_cohort(mock_real=False)
+    keep = sorted(features.athlete_id.unique())[::every]
+    features = features[features.athlete_id.isin(keep)].reset_index(drop=True)
+    clean = clean[clean.athlete_id.isin(keep)].reset_index(drop=True)
     spec = load_model_spec(sample_data("models/seed_hull_imu.toml"))
     fit = fit_table(
         features, spec, chains=chains, draws=draws, warmup=draws, seed=seed, progress=False
