@@ -30,7 +30,6 @@ from ._seatjoint import EffectPrior as EffectPrior
 from ._seatjoint import crew_linearity as crew_linearity
 from ._seatjoint import effect_prior as effect_prior
 from ._seatjoint import seat_boat as seat_boat
-from ._seatjoint import squad_values as squad_values
 from ._seatplan import CONTENTION as CONTENTION
 from ._seatplan import Belief as Belief
 from ._seatplan import Boat as Boat

@@ -52,7 +52,6 @@ __all__ = [
     "EffectPrior",
     "effect_prior",
     "fit_joint",
-    "squad_values",
     "crew_linearity",
     "seat_boat",
     "SIGMA_GRID",
@@ -106,10 +105,6 @@ class EffectPrior:
         ``cov`` is close to singular."""
         jitter = 1e-9 * max(float(np.max(np.diag(self.cov))), 1e-12)
         return np.linalg.cholesky(self.cov + jitter * np.eye(len(self.athletes)))
-
-    @property
-    def sd(self) -> np.ndarray:
-        return np.sqrt(np.diag(self.cov))
 
 
 def _population(post, ps, draws: int, rng):

@@ -215,7 +215,9 @@ def fit_seatrace(
     import jax
     from numpyro.diagnostics import effective_sample_size, split_gelman_rubin
 
-    if prior is not None or pieces is None:
+    if pieces is None and prior is None:
+        raise ValueError("fit_seatrace: give the pieces, a prior, or both")
+    if prior is not None:
         from ._seatjoint import fit_joint
 
         return fit_joint(pieces, prior, chains=chains, draws=draws, seed=seed)
