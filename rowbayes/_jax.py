@@ -10,7 +10,7 @@ import os
 import stat
 import sys
 
-__all__ = ["configure_jax", "compilation_cache_dir", "unsafe_cache"]
+__all__ = ["configure_jax", "configure_compile_cache", "compilation_cache_dir", "unsafe_cache"]
 
 
 def configure_jax(host_devices: int | None = None) -> None:
@@ -40,10 +40,24 @@ def configure_jax(host_devices: int | None = None) -> None:
                 file=sys.stderr,
             )
             return
-        jax.config.update("jax_compilation_cache_dir", cache)
-        # keep the small programs too (JAX's default keeps only those that took >= 1 s to
-        # compile): a fit's prior draws and kinematics are dozens of them, ≈ 3 s in all
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        configure_compile_cache(cache)
+
+
+# Bounded, which also makes JAX lock the folder (filelock) while it reads or writes an entry:
+# unlocked, a process could read another's half-written program (a design study's workers, two
+# fits at once) and warn that the entry is broken
+CACHE_MAX_BYTES = 2 * 1024**3
+
+
+def configure_compile_cache(folder: str) -> None:
+    """Point JAX's persistent compilation cache at ``folder`` (global settings; see above)."""
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
+    # keep the small programs too (JAX's default keeps only those that took >= 1 s to
+    # compile): a fit's prior draws and kinematics are dozens of them, ≈ 3 s in all
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def compilation_cache_dir() -> str | None:

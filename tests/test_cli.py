@@ -186,7 +186,9 @@ def test_compilation_cache_folder_from_the_environment(monkeypatch, tmp_path):
 
 def test_the_cli_keeps_small_compiled_programs_in_its_cache(tmp_path):
     """In a fresh process (the settings are global): the CLI's JAX setup points the persistent
-    cache at the folder and keeps programs however quickly they compiled."""
+    cache at the folder, keeps programs however quickly they compiled, and bounds the cache (a
+    bounded cache is also one that JAX locks, so concurrent processes never read each other's
+    half-written entries)."""
     import json
     import os
     import subprocess
@@ -195,13 +197,15 @@ def test_the_cli_keeps_small_compiled_programs_in_its_cache(tmp_path):
     code = (
         "import json, jax; from rowbayes.cli import _configure_jax; _configure_jax(); "
         "print(json.dumps([jax.config.jax_compilation_cache_dir, "
-        "jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_enable_x64]))"
+        "jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_enable_x64, "
+        "jax.config.jax_compilation_cache_max_size]))"
     )
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["ROWBAYES_COMPILE_CACHE"] = str(tmp_path / "cache")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == [str(tmp_path / "cache"), 0.0, True]
+    settings = json.loads(out.stdout.strip().splitlines()[-1])
+    assert settings == [str(tmp_path / "cache"), 0.0, True, 2 * 1024**3]
 
 
 def test_cli_keeps_compiled_programs_between_runs(tmp_path):
