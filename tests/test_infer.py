@@ -154,9 +154,9 @@ def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
     """The model's potential and its gradient with each pair's kinematics solved once
     (``CohortData.kinematics``) equal those solving them inside the likelihood; a spec whose
     kinematics differ from the ones the data were arranged for does not use them."""
-    from numpyro.infer.util import initialize_model
+    from numpyro.infer.util import potential_energy
 
-    from rowbayes.infer._model import _basis_for, rowing_model
+    from rowbayes.infer._model import _basis_for, prior_draws, rowing_model
 
     # the drive fraction fixed: the basis is then exact (inferred, it is a second-order Taylor
     # expansion, tests/test_sim.py)
@@ -170,14 +170,16 @@ def test_precomputed_kinematics_give_the_same_likelihood_and_gradient():
     plain = dataclasses.replace(data, kinematics=None)
 
     def potential(d):
+        # jitted whole: NumPyro's initialize_model runs the model op by op (this test 43 -> 25 s)
         obs = {"obs": d.obs_filled()}
-        info = initialize_model(
-            jax.random.key(0), rowing_model, model_args=(d, spec), model_kwargs=obs
+        return jax.jit(
+            jax.value_and_grad(lambda z: potential_energy(rowing_model, (d, spec), obs, z))
         )
-        return info.param_info.z, jax.jit(jax.value_and_grad(info.potential_fn))
 
-    z, with_basis = potential(data)
-    _, without = potential(plain)
+    z = {
+        k: v[0] for k, v in prior_draws(jax.random.key(0), data, spec, 15).initial_params(1).items()
+    }
+    with_basis, without = potential(data), potential(plain)
     rng = np.random.default_rng(0)
     for _ in range(3):
         x = jax.tree.map(lambda v: v + 0.3 * rng.standard_normal(np.shape(v)), z)
