@@ -10,7 +10,19 @@ import os
 import stat
 import sys
 
-__all__ = ["configure_jax", "configure_compile_cache", "compilation_cache_dir", "unsafe_cache"]
+__all__ = [
+    "configure_jax",
+    "configure_compile_cache",
+    "compilation_cache_dir",
+    "unsafe_cache",
+    "STUDY_HOST_DEVICES",
+]
+
+#: Host devices of a design study's processes (``rowbayes design`` and its workers) on any
+#: machine: a study runs a replicate per device, and the compiled program, so the draws to
+#: the last bit, depend on how many devices there are; with the same count everywhere a study
+#: gives the same files in-process, in local processes and on a cluster.
+STUDY_HOST_DEVICES = 4
 
 
 def configure_jax(host_devices: int | None = None) -> None:

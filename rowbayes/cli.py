@@ -18,6 +18,7 @@ import threading
 from pathlib import Path
 
 from ._errors import InputError
+from ._jax import STUDY_HOST_DEVICES
 
 # the process's JAX settings live in ._jax (a study's workers make them too); the old names stay
 from ._jax import compilation_cache_dir as _compilation_cache_dir  # noqa: F401
@@ -2014,7 +2015,7 @@ def main(argv: list[str] | None = None) -> int:
     # this module's import come before a clean exit on an interrupt
     with _exit_on_signals():
         args = _parser().parse_args(argv)
-        _configure_jax()
+        _configure_jax(STUDY_HOST_DEVICES if args.command == "design" else None)
         try:
             return args.func(args)
         except InputError as err:

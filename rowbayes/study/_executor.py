@@ -10,7 +10,7 @@ worker), so every backend writes the same parts.
 Backends
 --------
 ``vmap``
-    In this process, one unit after another (each unit is itself vectorized).
+    In this process, one unit after another (each unit runs a replicate per host device).
 ``processes``
     ``workers`` local processes (``concurrent.futures``, the ``spawn`` start method), each
     with the CLI's JAX settings (float64).
@@ -30,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import pandas as pd
 
 from .._errors import InputError
-from .._jax import configure_jax
+from .._jax import STUDY_HOST_DEVICES, configure_jax
 
 __all__ = ["BACKENDS", "run_tasks", "require_float64"]
 
@@ -51,8 +51,9 @@ def require_float64() -> None:
 
 
 def _setup_worker() -> None:
-    """A worker process's initializer: the CLI's JAX settings (float64, compile cache)."""
-    configure_jax()
+    """A worker process's initializer: the CLI's JAX settings (float64, compile cache) with
+    a study's host devices (the in-process study's count, so that both run the same program)."""
+    configure_jax(STUDY_HOST_DEVICES)
 
 
 def _dask_plugin():

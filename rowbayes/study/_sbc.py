@@ -6,9 +6,10 @@ covers the truth at its nominal rate.
 
 Replicate i draws its parameters and data, and runs its chains, from the key
 ``fold_in(key(seed), i)``: its result does not depend on which replicates it is run with. A
-batch of replicates runs as one vectorized NUTS (:class:`_Fit`, compiled once and reused for
-every batch of the same size); :func:`sbc` runs one batch, :func:`sbc_study` runs chunks of
-``chunk`` replicates as the units of work of a resumable study on any executor backend.
+batch of replicates runs one replicate per device, each replicate's chains one vectorized
+NUTS (:class:`_Fit`, compiled once and reused for every batch); :func:`sbc` runs one batch,
+:func:`sbc_study` runs chunks of ``chunk`` replicates as the units of work of a resumable
+study on any executor backend.
 """
 
 from __future__ import annotations
@@ -97,14 +98,15 @@ class _Fit:
     The mask of observed cells is an argument (the design's when None): a replicate through
     the pipeline loses cells the design has, and still runs this one compiled program.
 
-    All replicates and chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the
-    chain of :func:`rowbayes.infer.nuts_chain`, its warmup pooling each replicate's chains)
-    under ``jax.vmap`` with the observations a traced argument: one compilation, and one
-    batched simulator call per leapfrog step for every lane, far cheaper on a CPU than a call
-    per lane. Lanes step in lockstep, so each transition costs the longest tree among them:
-    ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition, only a shorter
-    one). Each chain starts at the median of its own 15 prior draws (from a key of ``seed``,
-    the same for every replicate), as ``fit_nuts`` starts.
+    A replicate's chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the chain
+    of :func:`rowbayes.infer.nuts_chain`, its warmup pooling the replicate's chains) under
+    ``jax.vmap`` with the observations a traced argument, and the replicates run one per
+    device under ``jax.pmap`` (host devices on a CPU: ``rowbayes.cli`` makes at least 4),
+    as many at a time as there are devices: one compilation, each device a thread of its
+    own. The chains of a replicate step in lockstep, so each transition costs the longer of
+    their trees: ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition,
+    only a shorter one). Each chain starts at the median of its own 15 prior draws (from a
+    key of ``seed``, the same for every replicate), as ``fit_nuts`` starts.
 
     The log-likelihood is the fitted model's (with the error budget's offsets integrated
     out, as the fit conditions on them): a function of the parameters and the data, so a
@@ -172,13 +174,27 @@ class _Fit:
             diverging = out["stats"]["diverging"].sum()
             return out["values"], diverging, log_likelihood(replicate, truth, y)
 
-        self._run = jax.jit(jax.vmap(one))
+        # one replicate per device, its chains vectorized: every replicate runs the same
+        # compiled computation however many replicates a chunk holds (its draws do not depend
+        # on it; they do on the number of devices, which a study fixes, STUDY_HOST_DEVICES),
+        # and the lanes that step in lockstep are one replicate's chains, not a whole chunk's
+        # (chunks of 8: 4.4 -> 1.9 s per replicate on 2 cores, benchmarks/LOG.md)
+        self._run = jax.pmap(one)
+        self._devices = jax.local_device_count()
 
     def __call__(self, keys, obs, truth, mask=None):
         truth = {k: truth[k] for k in self.latent}
         if mask is None:
             mask = np.broadcast_to(self._mask, np.shape(obs))
-        return jax.tree.map(np.asarray, self._run(keys, obs, truth, jnp.asarray(mask)))
+        args = (keys, jnp.asarray(obs), truth, jnp.asarray(mask))
+        n = len(keys)
+        width = min(self._devices, n)
+        parts = []
+        for start in range(0, n, width):  # `width` replicates at a time, one per device
+            idx = np.minimum(np.arange(start, start + width), n - 1)  # the last group padded
+            part = self._run(*jax.tree.map(lambda a, i=idx: a[i], args))
+            parts.append(jax.tree.map(lambda a, k=min(width, n - start): np.asarray(a)[:k], part))
+        return jax.tree.map(lambda *a: np.concatenate(a), *parts)
 
 
 def _replicates(prior: _Prior, fit: _Fit, seed: int, indices: np.ndarray, pipeline=None):
@@ -624,7 +640,7 @@ def sbc_study(
     ``strokes_lost``, ``strokes_flagged`` and ``cells_masked``, and the log-likelihood is
     not a test quantity (the data have no true noise scale).
 
-    ``replicates`` replicates, in chunks of ``chunk`` (each one vectorized NUTS, see
+    ``replicates`` replicates, in chunks of ``chunk`` (one replicate per device, see
     :class:`_Fit`), are the units of work of the executor (``backend``: ``vmap``,
     ``processes`` or ``dask``, see :mod:`rowbayes.study._executor`); each finished chunk is
     written to ``folder.parts`` at once, and a rerun with the same settings skips the
