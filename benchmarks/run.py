@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import functools
+import json
 import os
 import platform
 import statistics
@@ -638,6 +639,8 @@ def measure_design_sbc(cfg: Config) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         first = run(Path(tmp) / "first", 8, "vmap")  # compile + one chunk
         rest = run(Path(tmp) / "all", total, "vmap")  # the compiled program reused
+        # a fast study of unconverged replicates is no calibration: say how many there are
+        summary = json.loads((Path(tmp) / "all" / "summary.json").read_text())
         n = SBC_PARALLEL_REPLICATES
         procs = run(Path(tmp) / "procs", n, "processes")
         dask = run(Path(tmp) / "dask", n, "dask")
@@ -647,7 +650,8 @@ def measure_design_sbc(cfg: Config) -> str:
     return (
         f"design sbc, 12 athletes x 10 strokes, 2 chains x 100 draws (+150 warmup), chunks of 8: "
         f"in-process {total} replicates {whole:.0f} s incl. compile ({first - 8 * steady:.0f} s "
-        f"compile), {steady:.2f} s/replicate compiled; processes (2) {n} replicates {procs:.0f} s "
+        f"compile), {steady:.2f} s/replicate compiled, R-hat > 1.05 in "
+        f"{summary['replicates_unconverged']}/{total}; processes (2) {n} replicates {procs:.0f} s "
         f"= {procs / n:.2f} s/replicate incl. start and compile; Dask LocalCluster (2) {n} "
         f"replicates {dask:.0f} s = {dask / n:.2f} s/replicate incl. start and compile; "
         f"target {total} in-process < {SBC_TARGET_S:.0f} s: {met}, "

@@ -1878,8 +1878,8 @@ def _add_design(sub) -> None:
         "--chunk",
         type=_int_at_least(1),
         default=8,
-        help="replicates per unit of work, vectorized together (8); finished chunks are kept "
-        "in DIR/parts and skipped by a rerun with the same settings",
+        help="replicates per unit of work, one per host device at a time (8); finished "
+        "chunks are kept in DIR/parts and skipped by a rerun with the same settings",
     )
     s.add_argument(
         "--backend",

@@ -503,3 +503,16 @@ def test_fit_records_the_offsets_scale_and_the_cohort_offset(recovery):
     ident = fit.tree["identifiability"].to_dataset()
     assert set(np.unique(ident["verdict"].values)) <= {"identified", "weak", "prior", "fragile"}
     assert set(ident["parameter"].values) == set(PARAMS)
+
+
+def test_outlier_test_flags_the_outlier_and_leaves_a_lost_feature_alone():
+    """A feature the pipeline lost in every stroke of an athlete (NaN) flags no cell and
+    warns nothing (the suite turns warnings into errors); a cell 20 robust sds out is flagged,
+    and it alone."""
+    from rowbayes.infer import outlier_cells
+
+    obs = np.random.default_rng(0).normal(size=(12, 3))
+    obs[:, 1] = np.nan
+    obs[4, 0] = 20.0
+    out = outlier_cells(obs, np.zeros(12, int), np.zeros(12, int), np.zeros(1, int))
+    assert out[4, 0] and out.sum() == 1

@@ -7,6 +7,7 @@ never reads files.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import partial
 
@@ -177,8 +178,11 @@ def outlier_cells(obs, stroke_athlete, stroke_pair, pair_athlete) -> np.ndarray:
 
     def test(rows):
         x = obs[rows]
-        med = np.nanmedian(x, axis=0)
-        sd = 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
+        with warnings.catch_warnings():
+            # a feature the pipeline lost in all of these strokes: NaN median, no cell flagged
+            warnings.filterwarnings("ignore", "All-NaN slice", RuntimeWarning)
+            med = np.nanmedian(x, axis=0)
+            sd = 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
         with np.errstate(invalid="ignore"):
             return np.abs(x - med) > OUTLIER_SDS * np.where(sd > 0, sd, np.inf)
 

@@ -178,7 +178,7 @@ class _Fit:
         # compiled computation however many replicates a chunk holds (its draws do not depend
         # on it; they do on the number of devices, which a study fixes, STUDY_HOST_DEVICES),
         # and the lanes that step in lockstep are one replicate's chains, not a whole chunk's
-        # (chunks of 8: 4.4 -> 1.9 s per replicate on 2 cores, benchmarks/LOG.md)
+        # (12 athletes, chunks of 8 on 2 cores: 4.4 -> 1.2 s per replicate, benchmarks/LOG.md)
         self._run = jax.pmap(one)
         self._devices = jax.local_device_count()
 
