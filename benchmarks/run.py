@@ -609,9 +609,10 @@ SBC_TARGET_S = 600.0  # [s] the in-process study of 200 replicates, compile incl
 
 def measure_design_sbc(cfg: Config) -> str:
     """`rowbayes design sbc` of the seed hull-IMU config on 12 athletes x 10 strokes of the
-    misspecified cohort (2 chains, 150 warmup + 100 draws, chunks of 8): wall time per
-    replicate in-process (200 replicates), in 2 spawned processes and on a 2-worker Dask
-    LocalCluster (16 replicates each: one chunk per worker, each compiling its own sampler)."""
+    misspecified cohort (`design sbc`'s defaults: 2 chains, 400 warmup + 300 draws, chunks of
+    8): wall time per replicate in-process (200 replicates), in 2 spawned processes and on a
+    2-worker Dask LocalCluster (16 replicates each: one chunk per worker, each compiling its
+    own sampler)."""
     import pandas as pd
 
     from rowbayes.infer import load_model_spec
@@ -624,7 +625,7 @@ def measure_design_sbc(cfg: Config) -> str:
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     quick = cfg.min_time < 1.0
     total = 24 if quick else SBC_REPLICATES
-    options = dict(seed=0, athletes=12, strokes=10, chains=2, draws=100, warmup=150, chunk=8)
+    options = dict(seed=0, athletes=12, strokes=10, chains=2, draws=300, warmup=400, chunk=8)
 
     def run(folder, replicates, backend):
         t0 = time.perf_counter()
@@ -648,7 +649,8 @@ def measure_design_sbc(cfg: Config) -> str:
     whole = first + rest - 8 * steady  # one study of `total`, compile included
     met = "met" if whole < SBC_TARGET_S else "NOT met"
     return (
-        f"design sbc, 12 athletes x 10 strokes, 2 chains x 100 draws (+150 warmup), chunks of 8: "
+        f"design sbc, 12 athletes x 10 strokes, 2 chains x {options['draws']} draws "
+        f"(+{options['warmup']} warmup), chunks of 8: "
         f"in-process {total} replicates {whole:.0f} s incl. compile ({first - 8 * steady:.0f} s "
         f"compile), {steady:.2f} s/replicate compiled, R-hat > 1.05 in "
         f"{summary['replicates_unconverged']}/{total}; processes (2) {n} replicates {procs:.0f} s "

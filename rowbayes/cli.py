@@ -1872,8 +1872,10 @@ def _add_design(sub) -> None:
         help="each athlete's first N strokes (default: all)",
     )
     s.add_argument("--chains", type=_int_at_least(1), default=2, help="chains per replicate (2)")
-    s.add_argument("--draws", type=_int_at_least(10), default=100, help="draws per chain (100)")
-    s.add_argument("--warmup", type=_int_at_least(10), default=150, help="warmup per chain (150)")
+    # 2 x (150 + 100) left R-hat above 1.05 in 165 of 200 replicates of a 12-athlete design,
+    # 2 x (400 + 300) in 1 of 40 (benchmarks/LOG.md): a calibration needs mixed chains
+    s.add_argument("--draws", type=_int_at_least(10), default=300, help="draws per chain (300)")
+    s.add_argument("--warmup", type=_int_at_least(10), default=400, help="warmup per chain (400)")
     s.add_argument(
         "--chunk",
         type=_int_at_least(1),

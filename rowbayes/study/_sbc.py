@@ -174,10 +174,9 @@ class _Fit:
             diverging = out["stats"]["diverging"].sum()
             return out["values"], diverging, log_likelihood(replicate, truth, y)
 
-        # one replicate per device, its chains vectorized: every replicate runs the same
-        # compiled computation however many replicates a chunk holds (its draws do not depend
-        # on it; they do on the number of devices, which a study fixes, STUDY_HOST_DEVICES),
-        # and the lanes that step in lockstep are one replicate's chains, not a whole chunk's
+        # one replicate per device, its chains vectorized: the lanes that step in lockstep
+        # are one replicate's chains, not a whole chunk's; the draws differ in the last bits
+        # with the number of devices, which a study fixes (STUDY_HOST_DEVICES)
         # (12 athletes, chunks of 8 on 2 cores: 4.4 -> 1.2 s per replicate, benchmarks/LOG.md)
         self._run = jax.pmap(one)
         self._devices = jax.local_device_count()
@@ -187,11 +186,12 @@ class _Fit:
         if mask is None:
             mask = np.broadcast_to(self._mask, np.shape(obs))
         args = (keys, jnp.asarray(obs), truth, jnp.asarray(mask))
-        n = len(keys)
-        width = min(self._devices, n)
+        n, width = len(keys), self._devices
         parts = []
-        for start in range(0, n, width):  # `width` replicates at a time, one per device
-            idx = np.minimum(np.arange(start, start + width), n - 1)  # the last group padded
+        # a replicate per device, on every device (a short group padded with copies of its
+        # last replicate): a pmap over fewer devices would be another compiled program
+        for start in range(0, n, width):
+            idx = np.minimum(np.arange(start, start + width), n - 1)
             part = self._run(*jax.tree.map(lambda a, i=idx: a[i], args))
             parts.append(jax.tree.map(lambda a, k=min(width, n - start): np.asarray(a)[:k], part))
         return jax.tree.map(lambda *a: np.concatenate(a), *parts)
@@ -617,8 +617,8 @@ def sbc_study(
     athletes: int | None = None,
     strokes: int | None = None,
     chains: int = 2,
-    draws: int = 100,
-    warmup: int = 150,
+    draws: int = 300,
+    warmup: int = 400,
     chunk: int = 8,
     backend: str = "vmap",
     workers: int = 2,
