@@ -5,7 +5,8 @@ draws is uniform on 0..L over replicates (Talts et al. 2018), and every central 
 covers the truth at its nominal rate.
 
 Replicate i draws its parameters and data, and runs its chains, from the key
-``fold_in(key(seed), i)``: its result does not depend on which replicates it is run with. A
+``fold_in(key(seed), i)``: which replicates it runs with does not change it (the chunk size
+and the number of devices can, in the last bits, which the chains amplify). A
 batch of replicates runs one replicate per device, each replicate's chains one vectorized
 NUTS (:class:`_Fit`, compiled once and reused for every batch); :func:`sbc` runs one batch,
 :func:`sbc_study` runs chunks of ``chunk`` replicates as the units of work of a resumable
