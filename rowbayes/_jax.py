@@ -12,7 +12,6 @@ import sys
 
 __all__ = [
     "configure_jax",
-    "configure_compile_cache",
     "compilation_cache_dir",
     "unsafe_cache",
     "STUDY_HOST_DEVICES",
@@ -52,7 +51,7 @@ def configure_jax(host_devices: int | None = None) -> None:
                 file=sys.stderr,
             )
             return
-        configure_compile_cache(cache)
+        _configure_compile_cache(cache)
 
 
 # Bounded, which also makes JAX lock the folder (filelock) while it reads or writes an entry:
@@ -61,7 +60,7 @@ def configure_jax(host_devices: int | None = None) -> None:
 CACHE_MAX_BYTES = 2 * 1024**3
 
 
-def configure_compile_cache(folder: str) -> None:
+def _configure_compile_cache(folder: str) -> None:
     """Point JAX's persistent compilation cache at ``folder`` (global settings; see above)."""
     import jax
 

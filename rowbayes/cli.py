@@ -1873,7 +1873,7 @@ def _add_design(sub) -> None:
     )
     s.add_argument("--chains", type=_int_at_least(1), default=2, help="chains per replicate (2)")
     # 2 x (150 + 100) left R-hat above 1.05 in 165 of 200 replicates of a 12-athlete design,
-    # 2 x (400 + 300) in 1 of 40 (benchmarks/LOG.md): a calibration needs mixed chains
+    # 2 x (400 + 300) in 1 of 40 and 16 of 200 (benchmarks/LOG.md): calibration needs mixing
     s.add_argument("--draws", type=_int_at_least(10), default=300, help="draws per chain (300)")
     s.add_argument("--warmup", type=_int_at_least(10), default=400, help="warmup per chain (400)")
     s.add_argument(

@@ -178,7 +178,7 @@ class _Fit:
         # one replicate per device, its chains vectorized: the lanes that step in lockstep
         # are one replicate's chains, not a whole chunk's; the draws differ in the last bits
         # with the number of devices, which a study fixes (STUDY_HOST_DEVICES)
-        # (12 athletes, chunks of 8 on 2 cores: 4.4 -> 1.2 s per replicate, benchmarks/LOG.md)
+        # (12 athletes, chunks of 8, 2 cores: 4.4-6.6 -> 1.2 s per replicate; benchmarks/LOG.md)
         self._run = jax.pmap(one)
         self._devices = jax.local_device_count()
 
@@ -642,10 +642,12 @@ def sbc_study(
     not a test quantity (the data have no true noise scale).
 
     ``replicates`` replicates, in chunks of ``chunk`` (one replicate per device, see
-    :class:`_Fit`), are the units of work of the executor (``backend``: ``vmap``,
-    ``processes`` or ``dask``, see :mod:`rowbayes.study._executor`); each finished chunk is
-    written to ``folder.parts`` at once, and a rerun with the same settings skips the
-    finished ones and gives the same results. ``fit_spec``: fit with another config than the
+    :class:`_Fit`; called from Python, the process's device count is the caller's, while the
+    CLI and every worker make ``STUDY_HOST_DEVICES``), are the units of work of the
+    executor (``backend``: ``vmap``, ``processes`` or ``dask``, see
+    :mod:`rowbayes.study._executor`); each finished chunk is written to ``folder.parts`` at
+    once, and a rerun with the same settings skips the finished ones and gives the same
+    results. ``fit_spec``: fit with another config than the
     one generating the data (the same sites, other priors): a deliberately mis-specified
     study, whose ranks must not be uniform. ``metric``: rank the ranking metric (seconds lost
     per 2000 m) too.
