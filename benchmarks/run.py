@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import functools
+import inspect
 import json
 import os
 import platform
@@ -625,7 +626,9 @@ def measure_design_sbc(cfg: Config) -> str:
     spec = load_model_spec(root / "models" / "seed_hull_imu.toml")
     quick = cfg.min_time < 1.0
     total = 24 if quick else SBC_REPLICATES
-    options = dict(seed=0, athletes=12, strokes=10, chains=2, draws=300, warmup=400, chunk=8)
+    defaults = inspect.signature(sbc_study).parameters  # the study's own defaults, not a copy
+    options = dict(seed=0, athletes=12, strokes=10, chunk=8)
+    options |= {k: defaults[k].default for k in ("chains", "draws", "warmup")}
 
     def run(folder, replicates, backend):
         t0 = time.perf_counter()
@@ -649,8 +652,8 @@ def measure_design_sbc(cfg: Config) -> str:
     whole = first + rest - 8 * steady  # one study of `total`, compile included
     met = "met" if whole < SBC_TARGET_S else "NOT met"
     return (
-        f"design sbc, 12 athletes x 10 strokes, 2 chains x {options['draws']} draws "
-        f"(+{options['warmup']} warmup), chunks of 8: "
+        f"design sbc, 12 athletes x 10 strokes, {options['chains']} chains x "
+        f"{options['draws']} draws (+{options['warmup']} warmup), chunks of 8: "
         f"in-process {total} replicates {whole:.0f} s incl. compile ({first - 8 * steady:.0f} s "
         f"compile), {steady:.2f} s/replicate compiled, R-hat > 1.05 in "
         f"{summary['replicates_unconverged']}/{total}; processes (2) {n} replicates {procs:.0f} s "
