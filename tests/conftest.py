@@ -40,28 +40,32 @@ def _release_compiled_code():
 # two workers (whole files each, `--dist loadfile`) finish together instead of one of them
 # running a long last file alone: the alphabetical order put test_study.py and the seat-race
 # files last.
-_LONG_FILES = (  # by their time in a clean CI run (2026-12-18), longest first
-    "test_demo_wheel.py",
+_LONG_FILES = (  # by their time in a full run (2026-12-18, fourth session), longest first
     "test_infer.py",
+    "test_demo_wheel.py",
     "test_notebooks.py",
-    "test_study.py",
+    "test_sim.py",
     "test_boats.py",
-    "test_design_sbc.py",
-    "test_cli.py",
     "test_calibration.py",
-    "test_readme.py",
+    "test_design_sbc.py",
     "test_reliability.py",
+    "test_readme.py",
     "test_seatrace.py",
-    "test_pipeline.py",
-    "test_figures.py",
     "test_infer_config.py",
-    "test_data.py",
-    "test_design.py",
+    "test_study.py",
     "test_seatrace_joint.py",
+    "test_pipeline.py",
+    "test_nuts.py",
+    "test_figures.py",
+    "test_design.py",
     "test_report.py",
+    "test_features.py",
     "test_seatrace_plan.py",
-    "test_rank.py",
+    "test_posterior.py",
     "test_lineup.py",
+    "test_cli.py",
+    "test_data.py",
+    "test_segment.py",
 )
 
 

@@ -122,17 +122,35 @@ def test_unknown_output_format(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_figures_writes_ten_pngs_and_protects_them(tmp_path, capsys):
+def test_figures_writes_the_presets_pngs_and_protects_them(tmp_path, capsys, monkeypatch):
+    """The command's wiring and its refusal to overwrite. What `make_figures` draws (every
+    figure of the seed and 8+ presets, `--quick`, as valid PNGs) is checked from an installed
+    wheel in tests/test_demo_wheel.py, whose demo makes the same calls; drawing them again
+    here took 80 s of the suite."""
+    import rowbayes.report as report
     from rowbayes.report import figure_files
 
+    calls = []
+
+    def make_figures(out, preset_name, quick=False):
+        calls.append((preset_name, quick))
+        paths = [out / n for n in figure_files(preset_name)]
+        for p in paths:
+            p.write_bytes(b"\x89PNG\r\n\x1a\n")
+        return paths
+
+    monkeypatch.setattr(report, "make_figures", make_figures)
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path), "--quick"]) == 0
+    assert calls == [("8+", True)]
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
     # the seed cohort's figures 11 and 12 are the seed preset's only
     assert len(pngs) == 10 and pngs == sorted(figure_files("8+"))
-    for p in tmp_path.glob("*.png"):
-        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert capsys.readouterr().out.split() == [str(tmp_path / n) for n in figure_files("8+")]
     assert main(["figures", "--preset", "8+", "--out", str(tmp_path)]) == 2
     assert "--force" in capsys.readouterr().err
+    assert len(calls) == 1  # refused before drawing anything
+    assert main(["figures", "--preset", "8+", "--out", str(tmp_path), "--force"]) == 0
+    assert calls[-1] == ("8+", False)
 
 
 def test_help_for_every_subcommand(capsys):

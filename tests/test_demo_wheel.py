@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from rowbayes.report import figure_files
+
 ROOT = Path(__file__).parents[1]
 STEPS = 10  # the demo's steps, as it numbers them: [demo i/10]
 
@@ -111,6 +113,10 @@ def test_demo_goes_from_sensor_files_to_the_report(demo):
     written = set(demo["files"])
     pngs = {p for p in written if p.endswith(".png") and p.startswith("figures/")}
     assert len(pngs) == 12 + 10  # figures 1-12 for the seed preset, 1-10 for the 8+
+    for folder, preset in (("seed", "seed"), ("8plus", "8+")):  # `rowbayes figures` draws these
+        assert {f"figures/{folder}/{n}" for n in figure_files(preset)} <= pngs
+    for p in pngs:
+        assert (out / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p
     assert {
         "demo.json",
         "steady_state_summary.csv",

@@ -389,28 +389,40 @@ def _features(st):
     )
 
 
+#: parameter -> the value its derivatives are checked at
+_GRADIENT_POINTS = {
+    "alpha": 2.5,
+    "beta": 0.15,
+    "recovery_blend": 0.4,
+    "drive_fraction": 0.45,
+    "F_peak": 3000.0,
+    "k_drag": 40.0,
+}
+
+
 @pytest.mark.parametrize("method", ["riccati", "shooting"])
-@pytest.mark.parametrize(
-    "name, x0",
-    [
-        ("alpha", 2.5),
-        ("beta", 0.15),
-        ("recovery_blend", 0.4),
-        ("drive_fraction", 0.45),
-        ("F_peak", 3000.0),
-        ("k_drag", 40.0),
-    ],
-)
-def test_steady_state_gradients_match_finite_differences(name, x0, method):
+def test_steady_state_gradients_match_finite_differences(method):
+    """Each parameter's derivative of the features against a central difference at step
+    1e-5 max(|x|, 1). All six derivatives come from one compiled Jacobian and the
+    differences from one compiled forward solve (op by op, 12 compilations took ~100 s)."""
     base = preset("seed", recovery_shape="blend")
+    names = list(_GRADIENT_POINTS)
+    x0 = jnp.array([_GRADIENT_POINTS[n] for n in names])
 
     def f(x):
-        return _features(steady_state(replace(base, **{name: x}), method=method))
+        p = replace(base, **{n: x[i] for i, n in enumerate(names)})
+        return _features(steady_state(p, method=method))
 
-    jac = jax.jacfwd(f)(x0) if method == "shooting" else jax.jacrev(f)(x0)
-    h = 1e-5 * max(abs(x0), 1.0)
-    fd = (f(x0 + h) - f(x0 - h)) / (2 * h)
-    np.testing.assert_allclose(jac, fd, rtol=2e-5, atol=1e-9 * float(jnp.max(jnp.abs(fd))))
+    diff = jax.jacfwd if method == "shooting" else jax.jacrev
+    jac = np.asarray(jax.jit(diff(f))(x0))  # [feature, parameter]
+    forward = jax.jit(f)
+    for i, name in enumerate(names):
+        h = 1e-5 * max(abs(float(x0[i])), 1.0)
+        step = jnp.zeros_like(x0).at[i].set(h)
+        fd = np.asarray((forward(x0 + step) - forward(x0 - step)) / (2 * h))
+        np.testing.assert_allclose(
+            jac[:, i], fd, rtol=2e-5, atol=1e-9 * float(np.max(np.abs(fd))), err_msg=name
+        )
 
 
 def test_vmap_equals_a_python_loop():
