@@ -308,15 +308,6 @@ def test_seed_style_cohort_fits_without_divergences():
     assert divergence_rate_bound(int(diverging.sum()), diverging.size) < 0.01, diverging.sum()
 
 
-def test_gate_fires_on_a_broken_fit():
-    spec = _small_spec()
-    tab, _ = _cohort(spec, n_athletes=3, n_strokes=4, seed=5)
-    fit = fit_table(tab, spec, chains=2, draws=20, warmup=5, seed=1, progress=False)
-    assert not fit.gate.passed
-    assert any("R-hat" in p or "ESS" in p for p in fit.gate.problems)
-    assert fit.tree.attrs["gate_passed"] == 0 and fit.tree.attrs["gate_problems"]
-
-
 def test_least_squares_is_the_seeds_sysid_per_athlete():
     """The seed's SysID path: per athlete, the optimiser fits the data at least as well as the
     truth does, and its Gauss–Newton covariance reports what the features cannot identify."""
@@ -360,6 +351,8 @@ def test_least_squares_is_the_seeds_sysid_per_athlete():
 
 
 def test_fit_cli(tmp_path, capsys):
+    """`rowbayes fit` end to end: a fit too short to converge fails the gate loudly and says so
+    in the posterior file; an existing output, a bad config and bad options are refused."""
     spec = _small_spec()
     tab, _ = _cohort(spec, n_athletes=2, n_strokes=4, seed=9)
     table = tmp_path / "features.csv"
@@ -392,7 +385,11 @@ def test_fit_cli(tmp_path, capsys):
     assert main([*args, "--strict"]) == 3  # too short to converge: the gate fails loudly
     captured = capsys.readouterr()
     assert "DIAGNOSTICS GATE FAILED" in captured.err and out.exists()
-    assert load_datatree(out).attrs["target_accept"] == 0.85
+    # and the posterior file records the failure and its reasons
+    attrs = load_datatree(out).attrs
+    assert attrs["target_accept"] == 0.85
+    assert attrs["gate_passed"] == 0
+    assert "R-hat" in attrs["gate_problems"] or "ESS" in attrs["gate_problems"]
     assert "alpha" in captured.out and "A00" in captured.out
     assert main(args) == 2  # exists
     assert "--force" in capsys.readouterr().err
