@@ -403,8 +403,9 @@ _GRADIENT_POINTS = {
 @pytest.mark.parametrize("method", ["riccati", "shooting"])
 def test_steady_state_gradients_match_finite_differences(method):
     """Each parameter's derivative of the features against a central difference at step
-    1e-5 max(|x|, 1). All six derivatives come from one compiled Jacobian and the
-    differences from one compiled forward solve (op by op, 12 compilations took ~100 s)."""
+    1e-5 max(|x|, 1), at the point where all six take the values above. The derivatives
+    come from one compiled Jacobian and the differences from one compiled forward solve (as
+    twelve op-by-op tests, one per parameter and method, they took ~82 s of the suite)."""
     base = preset("seed", recovery_shape="blend")
     names = list(_GRADIENT_POINTS)
     x0 = jnp.array([_GRADIENT_POINTS[n] for n in names])
