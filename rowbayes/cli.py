@@ -1871,7 +1871,12 @@ def _add_design(sub) -> None:
         metavar="N",
         help="each athlete's first N strokes (default: all)",
     )
-    s.add_argument("--chains", type=_int_at_least(1), default=2, help="chains per replicate (2)")
+    s.add_argument(
+        "--chains",
+        type=_int_at_least(1),
+        default=2,
+        help=f"chains per replicate (2; at most {STUDY_HOST_DEVICES}, a chain per device)",
+    )
     # 2 x (150 + 100) left R-hat above 1.05 in 165 of 200 replicates of a 12-athlete design,
     # 2 x (400 + 300) in 1 of 40 and 16 of 200 (benchmarks/LOG.md): calibration needs mixing
     s.add_argument("--draws", type=_int_at_least(10), default=300, help="draws per chain (300)")

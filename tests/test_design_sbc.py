@@ -239,6 +239,12 @@ def test_cli_writes_the_study_and_refuses_bad_inputs(tmp_path, capsys):
     assert "holds no rowbayes study" in err and "\n" not in err
     assert (mine / "notes.txt").read_text() == "keep me"
 
+    # a chain per device: more chains than the study's devices are refused before any work
+    assert main([*_small_study("--chains", "5"), str(tmp_path / "many")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--chains 5" in err and "at most 4" in err and "\n" not in err
+    assert not (tmp_path / "many").exists()
+
 
 def _pipeline_argv(out, *extra):
     return [*_small_study(*extra), str(out)]

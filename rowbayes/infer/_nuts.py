@@ -239,13 +239,16 @@ def nuts_chain(
     max_tree_depth: int = 8,
     values=None,
     report=None,
+    axis_index_groups=None,
 ):
     """One chain's warmup and sampling, ``chain(key, x0) -> {"z", "stats", "inverse_mass",
     ("values")}`` with arrays [draw, ...]: written for one chain, to be mapped over chains
     with ``jax.pmap`` or ``jax.vmap`` and ``axis_name=CHAIN_AXIS`` (the mass estimate is a
     collective over that axis). :func:`sample_nuts` runs it; a study that vectorizes whole
     fits (simulation-based calibration) maps it itself. ``report``: a host callback made
-    every few iterations, or None."""
+    every few iterations, or None. ``axis_index_groups``: where one mapped axis holds the
+    chains of several fits (a study's replicates, a chain per device), the groups of its
+    indices that pool their mass estimate (``lax.all_gather``'s), else None: all of them."""
     kernel = blackjax.nuts.build_kernel()
     dual_init, dual_update, dual_final = dual_averaging_adaptation(target_accept)
     schedule = Schedule.make(warmup, draws)
@@ -271,7 +274,9 @@ def nuts_chain(
     windows = adaptation_windows(warmup)
     slots = max((b - a for a, b in windows), default=1)
     # one estimator per window length: its draws are a static slice of the buffer
-    estimators = [partial(_pooled_inverse_mass, b - a) for a, b in windows]
+    estimators = [
+        partial(_pooled_inverse_mass, b - a, groups=axis_index_groups) for a, b in windows
+    ]
 
     def adapt(i, chain: ChainState, acceptance_rate) -> ChainState:
         """One warmup iteration's adaptation of the step size and, at the end of a window,
@@ -364,7 +369,9 @@ def nuts_chain(
     return chain
 
 
-def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMassMatrix):
+def _pooled_inverse_mass(
+    length: int, window: Window, previous: LowRankInverseMassMatrix, *, groups=None
+):
     """The low-rank inverse mass from the first ``length`` slots of every chain's window
     (gathered over the chain axis); ``previous`` where the estimate is not finite or a
     coordinate's draws or gradients did not vary.
@@ -372,8 +379,9 @@ def _pooled_inverse_mass(length: int, window: Window, previous: LowRankInverseMa
     With fewer than 2 × dim pooled draws only the diagonal is kept (the support BlackJAX
     names for the estimate): from fewer, the draws' principal directions are mostly noise."""
     dim = window.x.shape[-1]
-    x = lax.all_gather(window.x[:length], CHAIN_AXIS).reshape(-1, dim)
-    g = lax.all_gather(window.g[:length], CHAIN_AXIS).reshape(-1, dim)
+    gather = partial(lax.all_gather, axis_name=CHAIN_AXIS, axis_index_groups=groups)
+    x = gather(window.x[:length]).reshape(-1, dim)
+    g = gather(window.g[:length]).reshape(-1, dim)
     if x.shape[0] >= 2 * dim:
         new = fisher_score_low_rank(x, g, _MAX_RANK)
     else:  # the same diagonal, without the decompositions it would discard

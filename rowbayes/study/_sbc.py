@@ -33,6 +33,7 @@ from numpyro.infer.util import constrain_fn, potential_energy
 from scipy import stats
 
 from .._errors import InputError
+from .._jax import STUDY_HOST_DEVICES
 from ..infer import (
     CHAIN_AXIS,
     CohortData,
@@ -99,15 +100,16 @@ class _Fit:
     The mask of observed cells is an argument (the design's when None): a replicate through
     the pipeline loses cells the design has, and still runs this one compiled program.
 
-    A replicate's chains run as one vectorized NUTS, the sampler of ``fit_nuts`` (the chain
-    of :func:`rowbayes.infer.nuts_chain`, its warmup pooling the replicate's chains) under
-    ``jax.vmap`` with the observations a traced argument, and the replicates run one per
-    device under ``jax.pmap`` (host devices on a CPU: ``rowbayes.cli`` makes at least 4),
-    as many at a time as there are devices: one compilation, each device a thread of its
-    own. The chains of a replicate step in lockstep, so each transition costs the longer of
-    their trees: ``max_tree_depth`` caps it (a capped tree is still a valid NUTS transition,
-    only a shorter one). Each chain starts at the median of its own 15 prior draws (from a
-    key of ``seed``, the same for every replicate), as ``fit_nuts`` starts.
+    A replicate's chains are chains of the sampler of ``fit_nuts`` (the chain of
+    :func:`rowbayes.infer.nuts_chain`, its warmup pooling the replicate's chains) with the
+    observations a traced argument; they run one per device under ``jax.pmap`` (host devices
+    on a CPU: ``rowbayes.cli`` makes at least 4), the chains of ``devices // chains``
+    replicates side by side on the mapped axis, each replicate pooling its own: one
+    compilation, each chain a thread of its own and its own tree lengths (vectorized chains
+    step in lockstep, each transition as long as the longest tree). ``max_tree_depth`` caps a
+    tree (a capped tree is still a valid NUTS transition, only a shorter one). Each chain
+    starts at the median of its own 15 prior draws (from a key of ``seed``, the same for every
+    replicate), as ``fit_nuts`` starts.
 
     The log-likelihood is the fitted model's (with the error budget's offsets integrated
     out, as the fit conditions on them): a function of the parameters and the data, so a
@@ -147,7 +149,14 @@ class _Fit:
                     total = total + jnp.sum(lp)
             return total
 
-        def one(key, y, truth, mask):
+        devices = jax.local_device_count()
+        if chains > devices:  # sbc_study refuses these settings before any worker starts
+            raise ValueError(f"{chains} chains need as many devices; this process has {devices}")
+        self._width = devices // chains  # replicates per call, a chain per device
+        groups = [list(range(r * chains, (r + 1) * chains)) for r in range(self._width)]
+        self._chains, self._start = chains, start
+
+        def lane(key, y, mask, x0):
             # rowing_model reads the mask only through jnp.asarray: a traced one works
             replicate = dc_replace(data, mask=mask)
             args, kwargs = (replicate, fit_spec), {"obs": y}
@@ -169,33 +178,47 @@ class _Fit:
                 target_accept=target_accept,
                 max_tree_depth=max_tree_depth,
                 values=values,
+                axis_index_groups=groups,
             )
-            keys = jax.random.split(key, chains)
-            out = jax.vmap(chain, axis_name=CHAIN_AXIS)(keys, start)
-            diverging = out["stats"]["diverging"].sum()
-            return out["values"], diverging, log_likelihood(replicate, truth, y)
+            out = chain(key, x0)
+            return out["values"], out["stats"]["diverging"].sum()
 
-        # one replicate per device, its chains vectorized: the lanes that step in lockstep
-        # are one replicate's chains, not a whole chunk's; the draws differ in the last bits
-        # with the number of devices, which a study fixes (STUDY_HOST_DEVICES)
-        # (12 athletes, chunks of 8, 2 cores: 4.4-6.6 -> 1.2 s per replicate; benchmarks/LOG.md)
-        self._run = jax.pmap(one)
-        self._devices = jax.local_device_count()
+        # A chain per device: vectorized in lockstep, a replicate's chains each waited for the
+        # longer tree (12 athletes, 2 chains, 2 cores: 2.92 -> 2.30 s per replicate;
+        # benchmarks/LOG.md). The draws differ in the last bits with the number of devices,
+        # which a study fixes (STUDY_HOST_DEVICES).
+        self._run = jax.pmap(lane, axis_name=CHAIN_AXIS)
+        self._truth_ll = jax.jit(
+            jax.vmap(lambda y, truth, mask: log_likelihood(dc_replace(data, mask=mask), truth, y))
+        )
 
     def __call__(self, keys, obs, truth, mask=None):
         truth = {k: truth[k] for k in self.latent}
         if mask is None:
             mask = np.broadcast_to(self._mask, np.shape(obs))
-        args = (keys, jnp.asarray(obs), truth, jnp.asarray(mask))
-        n, width = len(keys), self._devices
+        obs, mask = jnp.asarray(obs), jnp.asarray(mask)
+        n, width, chains = len(keys), self._width, self._chains
+        chain_keys = jax.vmap(lambda k: jax.random.split(k, chains))(keys)  # [n, chain]
         parts = []
-        # a replicate per device, on every device (a short group padded with copies of its
-        # last replicate): a pmap over fewer devices would be another compiled program
-        for start in range(0, n, width):
-            idx = np.minimum(np.arange(start, start + width), n - 1)
-            part = self._run(*jax.tree.map(lambda a, i=idx: a[i], args))
-            parts.append(jax.tree.map(lambda a, k=min(width, n - start): np.asarray(a)[:k], part))
-        return jax.tree.map(lambda *a: np.concatenate(a), *parts)
+        # every device busy (a short group padded with copies of its last replicate): a pmap
+        # over fewer devices would be another compiled program
+        for first in range(0, n, width):
+            idx = np.repeat(np.minimum(np.arange(first, first + width), n - 1), chains)
+            lanes = (
+                chain_keys[idx, np.tile(np.arange(chains), width)],
+                obs[idx],
+                mask[idx],
+                jnp.tile(self._start, (width, 1)),
+            )
+            values, diverging = self._run(*lanes)
+            k = min(width, n - first)
+            values = jax.tree.map(
+                lambda a: np.asarray(a).reshape(width, chains, *a.shape[1:])[:k], values
+            )
+            diverging = np.asarray(diverging).reshape(width, chains).sum(axis=1)[:k]
+            parts.append((values, diverging))
+        draws, divergences = jax.tree.map(lambda *a: np.concatenate(a), *parts)
+        return draws, divergences, np.asarray(self._truth_ll(obs, truth, mask))
 
 
 def _replicates(prior: _Prior, fit: _Fit, seed: int, indices: np.ndarray, pipeline=None):
@@ -662,6 +685,12 @@ def sbc_study(
         backend = "dask"
     design = design_table(table, athletes, strokes)
     cohort_data(design, spec, source="design table")  # a bad design fails here, not in a worker
+    devices = jax.local_device_count() if backend == "vmap" else STUDY_HOST_DEVICES
+    if chains > devices:  # a chain per device (see _Fit)
+        raise InputError(
+            f"--chains {chains}: a study runs one chain per device, and has {devices}",
+            fix=f"use at most {devices} chains per replicate",
+        )
     job = SBCJob(
         design,
         dc_replace(spec, source=""),
