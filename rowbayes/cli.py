@@ -1889,14 +1889,6 @@ def _add_design(sub) -> None:
         "chunks are kept in DIR/parts and skipped by a rerun with the same settings",
     )
     s.add_argument(
-        "--backend",
-        choices=("vmap", "processes", "dask"),
-        default="vmap",
-        help="in-process (vmap, default), local processes, or Dask distributed (a "
-        "LocalCluster of --workers processes, or the cluster at --scheduler); each needs about "
-        "a minute to compile the sampler once per worker",
-    )
-    s.add_argument(
         "--through-pipeline",
         action="store_true",
         help="simulate each replicate's sessions with the multibody simulator, the seed's "
@@ -1904,15 +1896,27 @@ def _add_design(sub) -> None:
         "likelihood: calibrates the tool a user runs (slower: a simulation and the pipeline "
         "per athlete and rate bin per replicate)",
     )
-    s.add_argument(
-        "--workers", type=_int_at_least(1), default=2, help="processes or LocalCluster workers (2)"
-    )
-    s.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        default=None,
-        help="an existing Dask scheduler (tcp://host:8786); implies --backend dask",
-    )
+    for kind in ("sbc", "protocol"):  # the studies with units of work
+        parsers[kind].add_argument(
+            "--backend",
+            choices=("vmap", "processes", "dask"),
+            default="vmap",
+            help="in-process (vmap, default), local processes, or Dask distributed (a "
+            "LocalCluster of --workers processes, or the cluster at --scheduler); each worker "
+            "compiles its programs once (for sbc's sampler, about a minute)",
+        )
+        parsers[kind].add_argument(
+            "--workers",
+            type=_int_at_least(1),
+            default=2,
+            help="processes or LocalCluster workers (2)",
+        )
+        parsers[kind].add_argument(
+            "--scheduler",
+            metavar="ADDRESS",
+            default=None,
+            help="an existing Dask scheduler (tcp://host:8786); implies --backend dask",
+        )
     p = parsers["protocol"]
     p.add_argument(
         "--strokes-per-athlete",
@@ -1925,7 +1929,7 @@ def _add_design(sub) -> None:
         "--rates",
         default="one",
         metavar="SPM[,SPM...][;...]",
-        help="rate protocols: 'one' (the table's rates) and/or semicolon-separated "
+        help="rate protocols: 'one' (the table's median rate) and/or semicolon-separated "
         "rate steps, e.g. 'one;20,24,28,32' (strokes split evenly across the steps)",
     )
     p.add_argument(

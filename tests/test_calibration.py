@@ -136,3 +136,38 @@ def test_fisher_predicted_sds_agree_with_the_fit(fits):
     for name, wide, narrow in zip(model.names, to_sd, to_relative, strict=True):
         if name in ("recovery_blend", "thrust_scale", "drive_fraction"):
             assert wide <= 1.25 and narrow >= 0.8, (name, wide, narrow)
+
+
+def test_design_studies_from_a_posterior(fits, tmp_path, capsys):
+    """`rowbayes design identifiability|protocol --posterior FIT.nc`: the fit's learned noise,
+    offsets and population replace the budget and the prior, and the protocol's cohorts are
+    the posterior's draws. The drive fraction, which the strokes pin down (above), is
+    identified from the fit's own noise too; α stays the population's."""
+    import json
+
+    from rowbayes.cli import main
+    from rowbayes.infer import save_datatree
+
+    fit, _ = fits("seed_hull_imu")
+    posterior = save_datatree(fit.tree, tmp_path / "fit.nc")
+    common = ["--posterior", str(posterior), "--table", str(COHORT / "features.csv"), "--quiet"]
+    ident = tmp_path / "ident"
+    assert (
+        main(["design", "identifiability", *common, "--sensors", "config", "--out", str(ident)])
+        == 0
+    )
+    config = json.loads((ident / "summary.json").read_text())["sensors"]["config"]
+    assert set(config) == set(PARAMETERS)
+    assert config["drive_fraction"]["verdict"] == "identified"
+    assert config["alpha"]["verdict"] == "prior"
+    proto = tmp_path / "proto"
+    grid = ["--sensors", "config", "--strokes-per-athlete", "10,200", "--top", "1"]
+    assert (
+        main(["design", "protocol", *common, *grid, "--replicates", "20", "--out", str(proto)]) == 0
+    )
+    summary = json.loads((proto / "summary.json").read_text())
+    assert summary["cohorts"] == 20 and len(summary["protocols"]) == 2
+    few, many = summary["protocols"]
+    assert many["sd_ratio_drive_fraction"] < few["sd_ratio_drive_fraction"]
+    assert "from the posterior's draws" in (proto / "summary.md").read_text()
+    capsys.readouterr()

@@ -2,6 +2,7 @@
 algebra against brute force, what more information must do, and the commands' outputs."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +94,10 @@ def test_identifiability_says_what_each_sensor_set_tells(identifiability):
         r = [sensors[s][p]["predicted_sd_ratio"] for s in order]
         assert r[0] >= r[1] - 1e-3 >= r[2] - 2e-3, (p, r)
         assert sensors["hull_imu"][p]["sd_ratio_floor"] <= r[0] + 1e-3
+        # the sd itself beside its ratio (4 significant digits each in the file)
+        one = sensors["hull_imu"][p]
+        expected = one["predicted_sd_ratio"] * one["prior_sd"]
+        assert one["predicted_sd"] == pytest.approx(expected, rel=2e-3)
     # oarlock power pins the force level (measured: 0.26 -> 0.20 of the prior's sd)
     assert (
         sensors["config"]["thrust_scale"]["predicted_sd_ratio"]
@@ -209,13 +214,15 @@ def protocol(tmp_path_factory):
         "--quiet",
     ]
     assert main(args) == 0
-    return out, pd.read_csv(out / "protocols.csv")
+    return out, pd.read_csv(out / "protocols.csv"), args
 
 
 def test_protocol_information_grows_with_strokes_sessions_and_less_noise(protocol):
-    _, table = protocol
+    _, table, _ = protocol
     assert len(table) == 2 * 2 * 2 * 2
-    sd = [c for c in table.columns if c.startswith("sd_ratio_")]
+    # more information shrinks the posterior covariance (in the Loewner order), so every
+    # parameter's sd and the ranking metric's (a linear function of them) shrink with it
+    sd = [c for c in table.columns if c.startswith("sd_ratio_")] + ["metric_sd_s"]
     key = ["rates", "noise", "sessions"]
     for _, g in table.groupby(key):
         few, many = g.sort_values("strokes")[sd].to_numpy()
@@ -264,7 +271,7 @@ def test_protocol_ranks_at_chance_when_the_data_say_nothing(protocol):
     """With the stroke noise 10⁴ times the table's, the posterior is the prior and the best
     posterior mean is the true best no more often than chance (1 in 4 athletes): inside the
     99.9 % binomial range over the 300 cohorts. A ranking of truth plus noise would beat it."""
-    out, table = protocol
+    out, table, _ = protocol
     n = json.loads((out / "summary.json").read_text())["cohorts"]  # those whose strokes solved
     assert n >= 290
     noisy = table[table["noise"] == 10000]
@@ -276,9 +283,54 @@ def test_protocol_ranks_at_chance_when_the_data_say_nothing(protocol):
 
 
 def test_protocol_summary_names_the_smallest_protocol(protocol):
-    out, _ = protocol
+    out, _, _ = protocol
     summary = json.loads((out / "summary.json").read_text())
     assert summary["top_k"] == 1 and summary["chance"] == 0.25
     assert len(summary["smallest"]) == 1
     text = (out / "summary.md").read_text()
     assert "## The smallest protocol" in text and "config:" in text
+    # the grid has rate steps, whose gain rests on offsets that do not change with the rate
+    assert "How much of the error budget's offsets change with the rate was not" in text
+
+
+def test_the_smallest_protocol_is_the_fewest_strokes_that_reach_the_target():
+    """A grid with a known answer: 100 strokes in one session do not reach 0.9; 40 in each of
+    4 sessions (160 in all) and 200 in one do, so 160 is the smallest total. A sensor set
+    that never reaches it reports its best protocol, unreached."""
+    from rowbayes.study._protocol import _smallest
+
+    grid = pd.DataFrame(
+        {
+            "sensors": ["a"] * 4 + ["b"] * 2,
+            "strokes": [100, 200, 40, 10, 10, 100],
+            "sessions": [1, 1, 4, 4, 1, 1],
+            "p_top_k": [0.85, 0.97, 0.91, 0.50, 0.40, 0.70],
+        }
+    )
+    grid["strokes_total"] = grid["strokes"] * grid["sessions"]
+    best = _smallest(grid, 0.9).set_index("sensors")
+    assert best.loc["a", "reached"] and best.loc["a", "strokes_total"] == 160
+    assert not best.loc["b", "reached"] and best.loc["b", "p_top_k"] == 0.70
+
+
+def test_protocol_resumes_and_a_worker_process_gives_the_same_file(protocol, tmp_path, capsys):
+    """Each sensor set's protocols are a part: a rerun with one part lost remakes only it,
+    and the study in a spawned worker process (which remakes the shared cohorts itself) writes
+    the same summary.json."""
+    out, _, args = protocol
+    copy = tmp_path / "resumed"
+    shutil.copytree(out, copy)
+    parts = sorted((copy / "parts").iterdir())
+    assert [p.name for p in parts] == ["sensors-config.parquet"]
+    kept = pd.read_parquet(parts[0])
+    (copy / "summary.json").unlink()
+    parts[0].unlink()
+    again = [a if a != str(out) else str(copy) for a in args]
+    assert main(again) == 0
+    assert (copy / "summary.json").read_text() == (out / "summary.json").read_text()
+    pd.testing.assert_frame_equal(pd.read_parquet(parts[0]), kept)
+    elsewhere = [a if a != str(out) else str(tmp_path / "worker") for a in args]
+    assert main([*elsewhere, "--backend", "processes", "--workers", "1"]) == 0
+    worker = (tmp_path / "worker" / "summary.json").read_text()
+    assert worker == (out / "summary.json").read_text()
+    capsys.readouterr()

@@ -15,6 +15,7 @@ range ignores; with 2 athletes per replicate the correlation is small next to th
 """
 
 import json
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -24,10 +25,11 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from rowbayes._jax import STUDY_HOST_DEVICES
 from rowbayes.cli import main
 from rowbayes.infer import load_model_spec
 from rowbayes.infer._config import Normal
-from rowbayes.study import LEVELS, StudyFolder, binomial_range, sbc_study
+from rowbayes.study import LEVELS, StudyFolder, binomial_range, run_tasks, sbc_study
 
 MODELS = Path(__file__).parents[1] / "models"
 CONFIG = MODELS / "seed_hull_imu.toml"
@@ -178,6 +180,39 @@ def test_dask_cluster_gives_the_in_process_numbers(calibrated, spec, tmp_path):
                 assert np.allclose(a[col], other[col], rtol=1e-9, atol=0, equal_nan=True), col
             else:
                 assert (a[col] == other[col]).all(), col
+
+
+def _settings_part(key):
+    """A unit of work that reports the settings of the process it runs in (importable by
+    worker processes: they get this process's sys.path)."""
+    from rowbayes.study import process_settings, require_study_settings
+
+    require_study_settings()
+    return pd.DataFrame([{"key": key, "pid": os.getpid(), **process_settings()}])
+
+
+@pytest.mark.parametrize("backend", ["processes", "dask"])
+def test_worker_processes_get_the_study_settings_and_finished_units_are_skipped(backend, tmp_path):
+    """The default paths of the two process backends (spawned processes; a LocalCluster of
+    worker processes, as `--backend dask` without `--scheduler` starts one): every unit runs
+    in another process, in float64 with the study's 4 host devices, and is written as a part.
+    A rerun finds every part and calls nothing. The numbers of a real study on them are the
+    in-process ones (the thread-worker test above; a worker process compiles its own sampler,
+    ≈ 70 s on 2 cores, which is all this test leaves out)."""
+    if backend == "dask":
+        pytest.importorskip("distributed")
+    folder = StudyFolder(tmp_path / backend, "probe", {"backend": backend})
+    tasks = {f"unit-{k}": (f"unit-{k}",) for k in range(3)}
+    parts = run_tasks(_settings_part, tasks, folder, backend=backend, workers=1, progress=False)
+    frame = pd.concat(parts.values(), ignore_index=True)
+    assert frame["key"].tolist() == list(tasks)
+    assert frame["float64"].all() and frame["worker"].all(), frame
+    assert (frame["host_devices"] == STUDY_HOST_DEVICES).all(), frame
+    assert (frame["pid"] != os.getpid()).all()
+    assert all(folder.has_part(k) for k in tasks)
+    calls = []
+    run_tasks(lambda k: calls.append(k), tasks, folder, backend="vmap", progress=False)
+    assert calls == []
 
 
 def _small_study(*extra):
@@ -348,3 +383,17 @@ def test_a_study_of_unconverged_replicates_says_its_ranks_are_not_calibration():
         assert summary["replicates_unconverged"] == unconverged
         text = _markdown(summary, spec, reps, False)
         assert ("WARNING: " in text) == warned, text
+
+
+def test_ranks_are_taken_among_draws_thinned_to_the_ess():
+    """Every t-th draw of each chain with t = ceil(chains · draws / ESS) (Talts et al. §5):
+    2 chains × 50 draws at ESS 25 keep every 4th, 13 per chain; a given rank count is evenly
+    spaced over all draws; without a finite ESS every draw is kept."""
+    from rowbayes.study._sbc import _thinned
+
+    x = np.arange(100.0).reshape(2, 50)
+    kept = _thinned(x, ess=25.0)
+    assert kept.tolist() == [*range(0, 50, 4), *range(50, 100, 4)]
+    assert _thinned(x, ess=1000.0).shape == (100,)  # ESS above the draws: t = 1
+    assert _thinned(x, ess=float("nan")).shape == (100,)
+    assert _thinned(x, n_ranks=5).tolist() == [0.0, 25.0, 50.0, 74.0, 99.0]

@@ -13,6 +13,8 @@ from ._cohort import simulated_cohort as simulated_cohort
 from ._coverage import FLAGGED as FLAGGED
 from ._coverage import truth_coverage as truth_coverage
 from ._executor import BACKENDS as BACKENDS
+from ._executor import process_settings as process_settings
+from ._executor import require_study_settings as require_study_settings
 from ._executor import run_tasks as run_tasks
 from ._folder import StudyFolder as StudyFolder
 from ._identify import SENSOR_SETS as SENSOR_SETS

@@ -32,27 +32,54 @@ import pandas as pd
 from .._errors import InputError
 from .._jax import STUDY_HOST_DEVICES, configure_jax
 
-__all__ = ["BACKENDS", "run_tasks", "require_float64"]
+__all__ = ["BACKENDS", "run_tasks", "require_study_settings", "process_settings"]
 
 BACKENDS = ("vmap", "processes", "dask")
 
+#: Set in a study's worker processes (by their initializer or Dask plugin): a worker must
+#: also have the study's host devices, an in-process study has its caller's.
+_WORKER = False
 
-def require_float64() -> None:
-    """Raise unless this process's JAX computes in float64 (a task's first call: a worker
-    started without rowbayes's settings would sample in float32 and diverge far more)."""
+
+def process_settings() -> dict:
+    """The settings of this process that a study's numbers depend on: ``float64``
+    (``jax_enable_x64``), ``host_devices`` (JAX's local devices) and ``worker`` (a study's
+    worker process)."""
     import jax
 
-    if not jax.config.jax_enable_x64:
+    return {
+        "float64": bool(jax.config.jax_enable_x64),
+        "host_devices": jax.local_device_count(),
+        "worker": _WORKER,
+    }
+
+
+def require_study_settings() -> None:
+    """Raise unless this process can run a study's task with the numbers of every other
+    backend (a task's first call): JAX in float64 (in float32 the chains diverge far more),
+    and in a worker the study's host devices (the draws differ in the last bits with their
+    number, and the chains amplify that)."""
+    s = process_settings()
+    if not s["float64"]:
         raise RuntimeError(
             "this worker's JAX is not in float64 (jax_enable_x64 is off): start it through "
             "rowbayes (the CLI, or rowbayes.study's executor, which configures its workers), or "
             'call jax.config.update("jax_enable_x64", True) before the task runs'
+        )
+    if s["worker"] and s["host_devices"] != STUDY_HOST_DEVICES:
+        raise RuntimeError(
+            f"this worker has {s['host_devices']} JAX devices, a study's workers "
+            f"{STUDY_HOST_DEVICES}, so its draws would differ from every other backend's: start "
+            "it without --xla_force_host_platform_device_count in XLA_FLAGS, and before "
+            "anything in it has used JAX"
         )
 
 
 def _setup_worker() -> None:
     """A worker process's initializer: the CLI's JAX settings (float64, compile cache) with
     a study's host devices (the in-process study's count, so that both run the same program)."""
+    global _WORKER
+    _WORKER = True
     configure_jax(STUDY_HOST_DEVICES)
 
 

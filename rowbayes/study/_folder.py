@@ -1,9 +1,10 @@
 """The output folder of a design study: its settings, finished work, tables and summary.
 
 A study writes ``DIR/manifest.json`` (the settings that determine its results) first, each
-finished unit of work (a chunk of replicates, a protocol) to ``DIR/parts/`` as soon as it is
-done, and its tables, plots, ``summary.md`` and ``summary.json`` last. Run again with the same
-settings, it reuses the finished parts: an interrupted study resumes without redoing them.
+finished unit of work (a chunk of replicates, a sensor set's protocols) to ``DIR/parts/`` as
+soon as it is done, and its tables, plots, ``summary.md`` and ``summary.json`` last. Run again
+with the same settings, it reuses the finished parts: an interrupted study resumes without
+redoing them.
 Every file is written atomically (a temporary file renamed into place).
 """
 

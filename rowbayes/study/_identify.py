@@ -96,7 +96,11 @@ def identifiability_study(
     rows, budget_rows, eigen_rows, corr_rows, profile_rows = [], [], [], [], []
     names = model.names
     budget = error_budget(spec.preset)
-    for set_name, feats in sets.items():
+    from tqdm import tqdm
+
+    for set_name, feats in tqdm(
+        sets.items(), desc="sensor sets", unit="set", disable=not progress, leave=False
+    ):
         idx = model.select(feats)
         Jf, sig, off = J[valid][:, :, idx], model.sigma[idx], model.offset[idx]
         cnt = counts[valid]
@@ -183,6 +187,8 @@ def identifiability_study(
             s: {
                 r.parameter: {
                     "verdict": r.verdict,
+                    "predicted_sd": r.predicted_sd,
+                    "prior_sd": r.prior_sd,
                     "predicted_sd_ratio": r.sd_ratio,
                     "sd_ratio_floor": r.sd_ratio_floor,
                     "strokes_for_half": r.strokes_for_half,

@@ -37,8 +37,11 @@ less than these numbers say, and the summary says so.
 from __future__ import annotations
 
 import functools
+import hashlib
 import itertools
 import math
+from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 
 import jax
 import jax.numpy as jnp
@@ -49,9 +52,10 @@ from scipy.special import logsumexp
 from .._errors import InputError
 from ..decide import reference_rate, reference_stroke, seconds_lost
 from ..infer import ModelSpec, to_natural, to_sampling
+from ._executor import require_study_settings, run_tasks
 from ._local import LocalModel, fisher, local_model, posterior_cov, sensor_sets
 
-__all__ = ["protocol_study", "parse_rates"]
+__all__ = ["protocol_study", "protocol_unit", "ProtocolJob", "parse_rates"]
 
 #: Outer and inner draws of the information-gain bounds (the lower bound cannot exceed
 #: log(inner + 1) nats).
@@ -79,6 +83,168 @@ def parse_rates(text: str, table: pd.DataFrame) -> list[tuple[float, ...]]:
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class ProtocolJob:
+    """Everything a worker needs to compute a protocol study's units of work (picklable):
+    the config and design table, the sensor sets [(name, features)], the grid's axes, the
+    k of P(correct top k), the cohorts and the seed, and the posterior (or None)."""
+
+    spec: ModelSpec
+    table: pd.DataFrame
+    sets: tuple
+    rate_sets: tuple
+    strokes: tuple
+    noise: tuple
+    sessions: tuple
+    top: int
+    replicates: int
+    seed: int
+    tree: object = None
+
+    def key(self) -> str:
+        """What the shared computation is made of (equal keys: equal results)."""
+        h = hashlib.sha256()
+        h.update(pd.util.hash_pandas_object(self.table, index=False).to_numpy().tobytes())
+        h.update(repr((self.spec, self.sets, self.rate_sets, self.replicates, self.seed)).encode())
+        if self.tree is not None:
+            post = self.tree["posterior"].to_dataset()
+            for name in sorted(post.data_vars):
+                h.update(name.encode() + np.ascontiguousarray(post[name].values).tobytes())
+        return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """What every protocol of a study shares: the linearised model, the cohorts u
+    [replicate, athlete, param], their metric and its gradient, which points solved (``ok``,
+    per point; ``keep``, per cohort), the feature Jacobians per rate, the common random
+    numbers of P(top k) and the information-gain bounds' draws."""
+
+    model: LocalModel
+    u: np.ndarray
+    metric: np.ndarray
+    grad: np.ndarray
+    ok: np.ndarray
+    keep: np.ndarray
+    J: dict
+    z_w: np.ndarray
+    mu: dict
+    eig_pool: np.ndarray
+    eig_noise: tuple
+
+
+#: This process's shared computations, by ProtocolJob.key (a worker runs several units of one
+#: study; the main process makes it before any unit runs).
+_SHARED: dict[str, _Shared] = {}
+
+
+def _shared(job: ProtocolJob) -> _Shared:
+    key = job.key()
+    if key not in _SHARED:
+        _SHARED.clear()
+        _SHARED[key] = _compute_shared(job)
+    return _SHARED[key]
+
+
+def _compute_shared(job: ProtocolJob) -> _Shared:
+    features = [f for _, feats in job.sets for f in feats]
+    model = local_model(job.spec, job.table, features, job.tree)
+    n_athletes = job.table["athlete_id"].astype(str).nunique()
+    rng = np.random.default_rng(job.seed)
+    if job.tree is None:
+        u = _cohorts(model, rng, job.replicates, n_athletes)  # [replicate, athlete, param]
+    else:
+        u = _posterior_cohorts(model, job.tree, job.replicates)
+    flat = u.reshape(-1, u.shape[-1])
+    all_rates = sorted({r for rs in job.rate_sets for r in rs})
+    J = {r: model.at(flat, np.full(len(flat), r))[1] for r in all_rates}
+    metric, grad = _metric(model, flat)
+    ok = (
+        np.isfinite(metric)
+        & np.isfinite(grad).all(-1)
+        & np.all([np.isfinite(J[r]).all((1, 2)) for r in all_rates], axis=0)
+    )
+    keep = ok.reshape(job.replicates, n_athletes).all(axis=1)  # cohorts whose strokes solved
+    if not keep.any():
+        raise InputError(
+            "no simulated cohort's strokes could be solved at these rates",
+            fix="check --rates against the preset's stroke rates",
+        )
+    # unsolved athletes carry no information (their cohorts are left out of P(top k))
+    J = {r: np.where(ok[:, None, None], j, 0.0) for r, j in J.items()}
+    grad = np.where(ok[:, None], grad, 0.0)
+    z_w = rng.standard_normal(u.shape)  # common random numbers for every protocol
+    # the information-gain bounds: their own prior draws of one athlete, a fixed number
+    eig_rng = np.random.default_rng([job.seed, 1])
+    eig_u = model.prior_points(eig_rng, _EIG_OUTER + _EIG_INNER)
+    mu = {r: model.at(eig_u, np.full(len(eig_u), r))[0] for r in all_rates}
+    eig_ok = np.all([np.isfinite(m).all(1) for m in mu.values()], axis=0)
+    eig_noise = (  # ε per (feature, rate) and ζ per feature of the outer draws' data
+        eig_rng.standard_normal((_EIG_OUTER, len(model.features), max(map(len, job.rate_sets)))),
+        eig_rng.standard_normal((_EIG_OUTER, len(model.features))),
+    )
+    return _Shared(model, u, metric, grad, ok, keep, J, z_w, mu, np.flatnonzero(eig_ok), eig_noise)
+
+
+def protocol_unit(job: ProtocolJob, set_name: str) -> pd.DataFrame:
+    """The rows of every protocol of one sensor set (``protocols.csv``'s columns): the unit
+    of work of :func:`protocol_study`, run on any backend. It depends on its arguments only:
+    the shared computation is remade, the same, in a process that lacks it."""
+    require_study_settings()
+    sh = _shared(job)
+    model, u, ok = sh.model, sh.u, sh.ok
+    feats = dict(job.sets)[set_name]
+    grid = itertools.product(job.rate_sets, job.strokes, job.noise, job.sessions)
+    rows = []
+    for rs, n, factor, n_sessions in grid:
+        idx = model.select(feats)
+        counts = np.full(len(rs), n / len(rs))
+        jac = np.stack([sh.J[r][:, idx] for r in rs], axis=1)  # [point, rate, feature, param]
+        sigma = factor * model.sigma[idx]
+        # the fit gives an athlete one offset per feature for all their strokes: more sessions
+        # are more strokes to it, not fresh offsets
+        info = fisher(jac, counts * n_sessions, sigma, model.offset[idx])
+        cov = posterior_cov(info, model.prior_sd)
+        sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
+        metric_sd = np.sqrt(np.einsum("np,npq,nq->n", sh.grad, cov, sh.grad))
+        p, se = _p_top_k(model, u, sh.metric, info, cov, sh.z_w, sh.keep, job.top)
+        lower, lower_se, upper, upper_se = _eig_bounds(
+            model, sh.mu, rs, idx, counts, sigma, n_sessions, sh.eig_pool, sh.eig_noise
+        )
+        laplace = (
+            0.5
+            * np.linalg.slogdet(
+                info * np.multiply.outer(*[model.prior_sd] * 2) + np.eye(len(model.prior_sd))
+            )[1]
+        )
+        row = {
+            "sensors": set_name,
+            "rates": ",".join(f"{r:g}" for r in rs),
+            "strokes": int(n),
+            "noise": float(factor),
+            "sessions": int(n_sessions),
+            "strokes_total": int(n * n_sessions),
+        }
+        row |= {
+            f"sd_ratio_{name}": float(np.median(sd[ok, i] / model.prior_sd[i]))
+            for i, name in enumerate(model.names)
+        }
+        spread = np.std(sh.metric.reshape(u.shape[:2])[sh.keep], axis=1)
+        row |= {
+            "metric_sd_s": float(np.median(metric_sd[ok])),
+            "metric_spread_s": float(np.median(spread)),
+            "p_top_k": p,
+            "p_top_k_se": se,
+            "eig_lower_nats": lower,
+            "eig_lower_se": lower_se,
+            "eig_upper_nats": upper,
+            "eig_upper_se": upper_se,
+            "eig_laplace_nats": float(np.median(laplace[ok])),
+        }
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def protocol_study(
     spec: ModelSpec,
     table: pd.DataFrame,
@@ -95,12 +261,24 @@ def protocol_study(
     replicates: int = 400,
     seed: int = 0,
     tree=None,
+    backend: str = "vmap",
+    workers: int = 2,
+    scheduler: str | None = None,
 ) -> str:
     """Run the study (module docstring) into ``folder`` and return its Markdown summary.
     Writes ``protocols.csv`` (one row per protocol), ``smallest.csv``, ``summary.json``,
     ``summary.md`` and ``p_top_k.png``. With ``tree`` (a posterior of ``spec`` fitted to
     ``table``) the cohorts are its draws (the given cohort, as uncertain as the fit says) and
-    its noise, offsets and population stand in for the budget and the prior."""
+    its noise, offsets and population stand in for the budget and the prior.
+
+    Each sensor set's protocols are a unit of work (:func:`protocol_unit`), written to
+    ``folder.parts`` as it finishes and skipped by a rerun with the same settings, on the
+    executor's ``backend`` (``vmap``: this process; ``processes``; ``dask``, or the cluster at
+    ``scheduler``; see :mod:`rowbayes.study._executor`). Every worker first remakes the
+    computation the protocols share (the cohorts' Jacobians and metric), as this process
+    does before any unit runs."""
+    if scheduler is not None:
+        backend = "dask"
     sets = sensor_sets(spec, table, sensors)
     rate_sets = parse_rates(rates, table)
     for rs in rate_sets:
@@ -114,120 +292,53 @@ def protocol_study(
         )
     if not 0 < target < 1:
         raise InputError(f"--target {target:g} is not a probability", fix="e.g. --target 0.9")
-    model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
-    rng = np.random.default_rng(seed)
-    if tree is None:
-        u = _cohorts(model, rng, replicates, n_athletes)  # [replicate, athlete, param]
-    else:
-        u = _posterior_cohorts(model, tree, replicates)
-    flat = u.reshape(-1, u.shape[-1])
-    all_rates = sorted({r for rs in rate_sets for r in rs})
-    J = {r: model.at(flat, np.full(len(flat), r))[1] for r in all_rates}
-    metric, grad = _metric(model, flat)
-    ok = (
-        np.isfinite(metric)
-        & np.isfinite(grad).all(-1)
-        & np.all([np.isfinite(J[r]).all((1, 2)) for r in all_rates], axis=0)
+    job = ProtocolJob(
+        dc_replace(spec, source=""),
+        table,
+        tuple((name, tuple(feats)) for name, feats in sets.items()),
+        tuple(rate_sets),
+        tuple(strokes_per_athlete),
+        tuple(noise),
+        tuple(sessions),
+        top,
+        replicates,
+        seed,
+        tree,
     )
-    keep = ok.reshape(replicates, n_athletes).all(axis=1)  # cohorts whose every stroke solved
-    if not keep.any():
-        raise InputError(
-            "no simulated cohort's strokes could be solved at these rates",
-            fix="check --rates against the preset's stroke rates",
-        )
-    # unsolved athletes carry no information (their cohorts are left out of P(top k))
-    J = {r: np.where(ok[:, None, None], j, 0.0) for r, j in J.items()}
-    grad = np.where(ok[:, None], grad, 0.0)
-    z_w = rng.standard_normal(u.shape)  # common random numbers for every protocol
-    # the information-gain bounds: their own prior draws of one athlete, a fixed number
-    eig_rng = np.random.default_rng([seed, 1])
-    eig_u = model.prior_points(eig_rng, _EIG_OUTER + _EIG_INNER)
-    mu = {r: model.at(eig_u, np.full(len(eig_u), r))[0] for r in all_rates}
-    eig_ok = np.all([np.isfinite(m).all(1) for m in mu.values()], axis=0)
-    eig_pool = np.flatnonzero(eig_ok)
-    eig_noise = (  # ε per (feature, rate) and ζ per feature of the outer draws' data
-        eig_rng.standard_normal((_EIG_OUTER, len(model.features), max(map(len, rate_sets)))),
-        eig_rng.standard_normal((_EIG_OUTER, len(model.features))),
+    shared = _shared(job)  # here, so that a design no cohort of which solves fails here
+    tasks = {f"sensors-{name}": (job, name) for name, _ in job.sets}
+    parts = run_tasks(
+        protocol_unit,
+        tasks,
+        folder,
+        backend=backend,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        desc="sensor sets",
     )
-
-    grid = list(itertools.product(sets.items(), rate_sets, strokes_per_athlete, noise, sessions))
-    rows = []
-    bar = _progress(len(grid), progress)
-    for (set_name, feats), rs, n, factor, n_sessions in grid:
-        idx = model.select(feats)
-        counts = np.full(len(rs), n / len(rs))
-        jac = np.stack([J[r][:, idx] for r in rs], axis=1)  # [point, rate, feature, param]
-        sigma = factor * model.sigma[idx]
-        # the fit gives an athlete one offset per feature for all their strokes: more sessions
-        # are more strokes to it, not fresh offsets
-        info = fisher(jac, counts * n_sessions, sigma, model.offset[idx])
-        cov = posterior_cov(info, model.prior_sd)
-        sd = np.sqrt(np.diagonal(cov, axis1=-2, axis2=-1))
-        metric_sd = np.sqrt(np.einsum("np,npq,nq->n", grad, cov, grad))
-        p, se = _p_top_k(model, u, metric, info, cov, z_w, keep, top)
-        lower, lower_se, upper, upper_se = _eig_bounds(
-            model, mu, rs, idx, counts, sigma, n_sessions, eig_pool, eig_noise
-        )
-        laplace = (
-            0.5
-            * np.linalg.slogdet(
-                info * np.multiply.outer(*[model.prior_sd] * 2) + np.eye(len(model.prior_sd))
-            )[1]
-        )
-        good = ok
-        row = {
-            "sensors": set_name,
-            "rates": ",".join(f"{r:g}" for r in rs),
-            "strokes": int(n),
-            "noise": float(factor),
-            "sessions": int(n_sessions),
-            "strokes_total": int(n * n_sessions),
-        }
-        row |= {
-            f"sd_ratio_{name}": float(np.median(sd[good, i] / model.prior_sd[i]))
-            for i, name in enumerate(model.names)
-        }
-        row |= {
-            "metric_sd_s": float(np.median(metric_sd[good])),
-            "metric_spread_s": float(np.median(np.std(metric.reshape(u.shape[:2])[keep], axis=1))),
-            "p_top_k": p,
-            "p_top_k_se": se,
-            "eig_lower_nats": lower,
-            "eig_lower_se": lower_se,
-            "eig_upper_nats": upper,
-            "eig_upper_se": upper_se,
-            "eig_laplace_nats": float(np.median(laplace[good])),
-        }
-        rows.append(row)
-        bar.update(1)
-    bar.close()
-    result = pd.DataFrame(rows)
+    result = pd.concat(list(parts.values()), ignore_index=True)
     smallest = _smallest(result, target)
     folder.write_table("protocols.csv", result)
     folder.write_table("smallest.csv", smallest)
     _plot(result, top, target, folder)
     chance = 1.0 / math.comb(n_athletes, top)
+    cohorts = int(shared.keep.sum())
     summary = {
         "study": "protocol",
         "athletes": n_athletes,
         "top_k": top,
         "target": target,
-        "cohorts": int(keep.sum()),
+        "cohorts": cohorts,
         "chance": chance,
         "protocols": result.to_dict(orient="records"),
         "smallest": smallest.to_dict(orient="records"),
     }
     folder.write_json("summary.json", summary)
     origin = "the config's prior" if tree is None else "the posterior's draws"
-    text = _markdown(result, smallest, n_athletes, top, target, int(keep.sum()), chance, origin)
+    text = _markdown(result, smallest, n_athletes, top, target, cohorts, chance, origin)
     folder.write_text("summary.md", text)
     return text
-
-
-def _progress(total: int, on: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="protocols", disable=not on, leave=False)
 
 
 def _cohorts(model: LocalModel, rng, replicates: int, n: int) -> np.ndarray:
@@ -419,6 +530,14 @@ def _markdown(result, smallest, n, top, target, cohorts, chance, origin) -> str:
                 f"- {r.sensors}: no protocol in the grid reaches {target:g}; the best is {what} "
                 f"({p}); {why}."
             )
+    if result["rates"].str.contains(",").any():
+        lines += [
+            "",
+            "Rate steps gain here because the fitted model gives each athlete one offset per "
+            "feature for the whole session, at every rate, so differences between rates are "
+            "free of it. How much of the error budget's offsets change with the rate was not "
+            "measured: where they do, the steps gain less than these numbers say.",
+        ]
     names = [c.removeprefix("sd_ratio_") for c in result.columns if c.startswith("sd_ratio_")]
     sd_cols = [f"sd_ratio_{n}" for n in names]
     lines += [

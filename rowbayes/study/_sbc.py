@@ -45,7 +45,7 @@ from ..infer import (
     to_sampling,
 )
 from ..sim import SEED_MOCK_REAL, Corruption
-from ._executor import require_float64, run_tasks
+from ._executor import require_study_settings, run_tasks
 from ._through import PipelineReplicates
 
 __all__ = [
@@ -358,7 +358,7 @@ def sbc_chunk(job: SBCJob, index: int) -> pd.DataFrame:
     ``job``: the unit of work of :func:`sbc_study` (see :func:`_replicate_rows` for the
     columns). A short last chunk is padded with copies of its last replicate, so that every
     chunk runs the same compiled program; the copies are dropped."""
-    require_float64()
+    require_study_settings()
     data, prior, fit, pipeline = _programs(job)
     start = index * job.chunk
     stop = min(start + job.chunk, job.replicates)
