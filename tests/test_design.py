@@ -108,6 +108,13 @@ def test_identifiability_says_what_each_sensor_set_tells(identifiability):
     assert table.loc[table["verdict"] == "prior", "reason"].str.contains("moves its most").all()
     for name in ("budget.csv", "eigen.csv", "correlations.csv", "profiles.csv"):
         assert len(pd.read_csv(out / name)) > 0, name
+    # a prior sd of the drive fraction moves the hull's features by many noise sds, of α by
+    # a small part of one (what "prior" and "identified" rest on)
+    sens = pd.read_csv(out / "sensitivity.csv")
+    imu = sens[sens["sensors"] == "hull_imu"].groupby("parameter")["noise_sds_per_prior_sd"]
+    assert imu.max()["drive_fraction"] > 10 * imu.max()["alpha"], imu.max()
+    assert set(sens["parameter"]) == set(sensors["hull_imu"])
+    assert not sens.duplicated(["sensors", "feature", "parameter"]).any()
     profiles = summary["profiles"]["hull_imu"]
     assert profiles["alpha"]["flat"]  # the expected-data profile of α is flat on hull IMU
     text = (out / "summary.md").read_text()

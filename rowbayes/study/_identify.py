@@ -84,8 +84,9 @@ def identifiability_study(
     its Markdown summary; with ``tree`` (a posterior of ``spec`` fitted to ``table``) the
     fit's noise, offsets and population stand in for the budget and the prior
     (:func:`~rowbayes.study._local.local_model`). Tables: ``identifiability.csv`` (per
-    sensor set and parameter), ``budget.csv``, ``eigen.csv``, ``correlations.csv``,
-    ``profiles.csv``; plots ``sd_ratio.png`` and ``profiles.png``."""
+    sensor set and parameter), ``sensitivity.csv`` (per feature and parameter),
+    ``budget.csv``, ``eigen.csv``, ``correlations.csv``, ``profiles.csv``; plots
+    ``sd_ratio.png`` and ``profiles.png``."""
     sets = sensor_sets(spec, table, sensors)
     model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
     u, rates, counts = design_points(model, table, POINTS, seed)
@@ -94,6 +95,7 @@ def identifiability_study(
     J = J.reshape(POINTS, n_bins, *J.shape[1:])
     valid = np.isfinite(J).all(axis=(1, 2, 3))
     rows, budget_rows, eigen_rows, corr_rows, profile_rows = [], [], [], [], []
+    sensitivity_rows = []
     names = model.names
     budget = error_budget(spec.preset)
     from tqdm import tqdm
@@ -117,6 +119,22 @@ def identifiability_study(
             [feature_fisher(j, c, sig, off) for j, c in zip(Jf, cnt, strict=True)]
         )  # [point, feature, param]
         signal = np.median(np.sqrt(np.maximum(per_feature, 0.0)), axis=0) * model.prior_sd
+        # |dμ_f/du_p| for a prior sd of u_p, in stroke-noise sds, averaged over each point's
+        # strokes (its rate bins weighted by their counts)
+        weights = cnt / np.maximum(cnt.sum(axis=1, keepdims=True), 1.0)
+        slope = np.abs(Jf) * model.prior_sd / sig[:, None]  # [point, bin, feature, param]
+        sensitivity = np.median(np.einsum("nb,nbfp->nfp", weights, slope), axis=0)
+        for j, f in enumerate(feats):
+            for i, name in enumerate(names):
+                sensitivity_rows.append(
+                    {
+                        "sensors": set_name,
+                        "feature": f,
+                        "parameter": name,
+                        "noise_sds_per_prior_sd": float(sensitivity[j, i]),
+                        "signal": float(signal[j, i]),
+                    }
+                )
         shift_unmodelled = _bias_shift(Jf, cnt, sig, off, cov, model.unmodelled[idx])
         shift_budget = _bias_shift(Jf, cnt, sig, off, cov, model.budget_bias[idx])
         strokes_half = _strokes_to(Jf, cnt, sig, off, model.prior_sd, 0.5)
@@ -174,6 +192,7 @@ def identifiability_study(
         profile_rows += _profiles(model, idx, set_name, table)
     result = pd.DataFrame(rows)
     folder.write_table("identifiability.csv", result)
+    folder.write_table("sensitivity.csv", pd.DataFrame(sensitivity_rows))
     folder.write_table("budget.csv", pd.DataFrame(budget_rows))
     folder.write_table("eigen.csv", pd.DataFrame(eigen_rows))
     folder.write_table("correlations.csv", pd.DataFrame(corr_rows))
