@@ -83,22 +83,32 @@ def _drive_timing(ss: StrokeSet) -> tuple[float, float, float]:
     return df, found.sum() / max(steady.sum(), 1), 60.0 / T
 
 
-# Below 30 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.48,
-# Kleshnev's rhythm): there a session's drive timing tells its direction of travel.
-_TIMING_RATE_SPM = 30.0
-#: Up to this rate [spm] a reading the other way with a longer drive confirms a direction the
-#: asymmetry gives only weakly.
-_CONFIRM_RATE_SPM = 34.0
-#: A first reading below 30 spm with a drive under this share of the stroke [-] and a finish in
-#: over 90 % of its strokes is not read the other way.
-_TIMING_CLEAN = 0.4
+# Below 34 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.5,
+# Kleshnev's rhythm): there a session's drive timing tells its direction of travel, and a
+# reading the other way with a longer drive confirms a direction the asymmetry gives only
+# weakly. (Up to 2026-12-18 the timing was checked below 30 spm only: the seed preset at 30
+# spm with drives of 0.32-0.40 of the stroke was read backwards, drive fraction 0.60-0.68.)
+_TIMING_RATE_SPM = 34.0
+#: A first reading with a finish in over 90 % of its strokes and a drive under this share of
+#: the stroke [-] is not read the other way: 0.4 below 30 spm, 0.5 from 30 to 34 spm, where
+#: drives are longer (read backwards, a drive of d reads about 1 - d).
+_TIMING_CLEAN = ((30.0, 0.4), (_TIMING_RATE_SPM, 0.5))
+
+
+def _clean_timing(df: float, found: float, rate: float) -> bool:
+    """Whether a first reading's drive timing (:func:`_drive_timing`) is a slow stroke's as
+    it stands (:data:`_TIMING_CLEAN`), so that it is not read the other way."""
+    limit = next((d for r, d in _TIMING_CLEAN if rate < r), 0.0)
+    return bool(df < limit and found > 0.9)
+
+
 #: Forward asymmetry (rowbayes.signal.forward_asymmetry) weaker than this is reported as an
 #: uncertain direction of travel when the drive timing does not settle it either.
 WEAK_ASYMMETRY = 0.1
 
 
 def _confirms(first: tuple, other: tuple) -> bool:
-    """Whether the other direction's reading confirms the first reading of a session up to
+    """Whether the other direction's reading confirms the first reading of a session below
     34 spm (drive fractions there are at most about 0.5): read that way its drive is longer by
     over 0.05 of the stroke, with no more of its finishes found (within 10 %). ``first`` and
     ``other``: the readings' :func:`_drive_timing`."""
@@ -107,7 +117,7 @@ def _confirms(first: tuple, other: tuple) -> bool:
 
 
 def _read_backwards(first: tuple, other: tuple) -> bool:
-    """Whether a slow session (below 30 spm) read one way was read backwards, judged from its
+    """Whether a slow session (below 34 spm) read one way was read backwards, judged from its
     reading the other way (``first``, ``other``: the readings' :func:`_drive_timing`).
 
     Read backwards, a slow session shows a longer drive (about 1 - d for a drive fraction d,
@@ -137,13 +147,13 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
     such as ``"+x"``, or a rough direction (3,) in the sensor frame). Without it the direction
     of travel is taken from the acceleration's asymmetry (the catch dip is the deepest
     excursion: :func:`~rowbayes.signal.mount_alignment`) and checked against the drive's
-    timing: below 30 spm, where drives are shorter than recoveries, a segment read with a
-    drive over 0.4 of the stroke or finishes missing in over 10 % of its strokes is also read
-    the other way, and that reading is taken where its finishes and drive say so
-    (:func:`_read_backwards`; the report counts ``direction_from_timing``). A segment whose
-    direction neither settles (an asymmetry weaker than :data:`WEAK_ASYMMETRY`, and no
-    reading the other way up to 34 spm that confirms it with a longer drive:
-    :func:`_confirms`) is counted in ``direction_uncertain``.
+    timing: below 34 spm, where drives are shorter than recoveries, a segment read with a
+    drive over 0.4 of the stroke (0.5 from 30 spm), finishes missing in over 10 % of its
+    strokes or a weak asymmetry is also read the other way, and that reading is taken where
+    its finishes and drive say so (:func:`_read_backwards`; the report counts
+    ``direction_from_timing``). A segment whose direction neither settles (an asymmetry
+    weaker than :data:`WEAK_ASYMMETRY`, and no reading the other way below 34 spm that
+    confirms it with a longer drive: :func:`_confirms`) is counted in ``direction_uncertain``.
     """
     from .signal import hull_signals
     from .strokes import segment
@@ -187,11 +197,10 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
             df, found, rate = timing
             weak = abs(hs.report["mount"]["forward_asymmetry"]) < WEAK_ASYMMETRY
             slow = rate < _TIMING_RATE_SPM
-            check = slow and not (df < _TIMING_CLEAN and found > 0.9)
-            if check or (weak and rate < _CONFIRM_RATE_SPM):
+            if slow and (weak or not _clean_timing(df, found, rate)):
                 hs_o, ss_o = cut(part, -hs.R[0])
                 timing_o = _drive_timing(ss_o)
-                if slow and _read_backwards(timing, timing_o):
+                if _read_backwards(timing, timing_o):
                     hs, ss = hs_o, ss_o
                     report["direction_from_timing"] += 1
                 elif weak and not _confirms(timing, timing_o):

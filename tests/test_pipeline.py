@@ -306,14 +306,24 @@ def _phase_error(df, period):
 
 
 @pytest.mark.parametrize(
-    ("name", "rate", "drive", "blend"), [("8+", 20.0, 0.36, 0.5), ("1x", 18.0, 0.28, 0.0)]
+    ("name", "rate", "drive", "blend"),
+    [
+        ("8+", 20.0, 0.36, 0.5),
+        ("1x", 18.0, 0.28, 0.0),
+        ("seed", 31.0, 0.32, None),
+        ("1x", 32.0, 0.40, None),
+    ],
 )
 def test_slow_sessions_are_not_read_backwards(tmp_path, name, rate, drive, blend):
     """The simulator's 8+ at 20 spm has a drive peak above its catch dip, so the acceleration's
     asymmetry points the forward axis to the stern; its 1x at 18 spm with a short drive reads
     scattered finishes that way. Read backwards, the catch sat at the finish (drive fraction
-    0.65 instead of 0.36) or at the drive's peak. The drive's timing turns them round."""
-    p = replace(preset(name), stroke_rate_spm=rate, drive_fraction=drive, recovery_blend=blend)
+    0.65 instead of 0.36) or at the drive's peak. The drive's timing turns them round, up to
+    34 spm: when the timing was checked below 30 spm only, the seed preset at 31 spm with a
+    drive of 0.32 read 0.68 without a warning, the 1x at 32 spm with 0.40 read 0.60 with one."""
+    p = replace(preset(name), stroke_rate_spm=rate, drive_fraction=drive)
+    if blend is not None:
+        p = replace(p, recovery_blend=blend)
     path = _session(tmp_path, p, SEED_MOCK_REAL, seconds=60.0, seed=int(rate))
     df, rep = analyze_file(path)
     df = df[df.t_start > 20.0]
