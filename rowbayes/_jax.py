@@ -18,7 +18,7 @@ __all__ = [
 ]
 
 #: Host devices of a design study's processes (``rowbayes design`` and its workers) on any
-#: machine: a study runs a replicate per device, and its draws differ in the last bits with the
+#: machine: a study runs a chain per device, and its draws differ in the last bits with the
 #: number of devices (measured; the chains then amplify it); with the same count everywhere a
 #: study gives the same files in-process, in local processes and on a cluster.
 STUDY_HOST_DEVICES = 4

@@ -10,7 +10,7 @@ worker), so every backend writes the same parts.
 Backends
 --------
 ``vmap``
-    In this process, one unit after another (each unit runs a replicate per host device).
+    In this process, one unit after another (a unit of ``sbc`` runs a chain per host device).
 ``processes``
     ``workers`` local processes (``concurrent.futures``, the ``spawn`` start method), each
     with the CLI's JAX settings (float64).

@@ -7,8 +7,8 @@ covers the truth at its nominal rate.
 Replicate i draws its parameters and data, and runs its chains, from the key
 ``fold_in(key(seed), i)``: which replicates it runs with does not change it (the chunk size
 and the number of devices can, in the last bits, which the chains amplify). A
-batch of replicates runs one replicate per device, each replicate's chains one vectorized
-NUTS (:class:`_Fit`, compiled once and reused for every batch); :func:`sbc` runs one batch,
+batch of replicates runs one chain per device, each replicate's warmup pooling its own
+chains (:class:`_Fit`, compiled once and reused for every batch); :func:`sbc` runs one batch,
 :func:`sbc_study` runs chunks of ``chunk`` replicates as the units of work of a resumable
 study on any executor backend.
 """
@@ -664,7 +664,7 @@ def sbc_study(
     ``strokes_lost``, ``strokes_flagged`` and ``cells_masked``, and the log-likelihood is
     not a test quantity (the data have no true noise scale).
 
-    ``replicates`` replicates, in chunks of ``chunk`` (one replicate per device, see
+    ``replicates`` replicates, in chunks of ``chunk`` (one chain per device, see
     :class:`_Fit`; called from Python, the process's device count is the caller's, while the
     CLI and every worker make ``STUDY_HOST_DEVICES``), are the units of work of the
     executor (``backend``: ``vmap``, ``processes`` or ``dask``, see
