@@ -1855,6 +1855,12 @@ def _add_design(sub) -> None:
             "hull_imu_gps, hull_imu_gps_power, phone_gps (default: config and every set the "
             "table has the columns of)",
         )
+    parsers["identifiability"].add_argument(
+        "--replicates",
+        type=_int_at_least(8),
+        default=128,
+        help="prior draws of one athlete the study is evaluated at (128)",
+    )
     s = parsers["sbc"]
     s.add_argument("--replicates", type=_int_at_least(1), default=100, help="replicates (100)")
     s.add_argument(

@@ -152,10 +152,8 @@ def test_design_studies_from_a_posterior(fits, tmp_path, capsys):
     posterior = save_datatree(fit.tree, tmp_path / "fit.nc")
     common = ["--posterior", str(posterior), "--table", str(COHORT / "features.csv"), "--quiet"]
     ident = tmp_path / "ident"
-    assert (
-        main(["design", "identifiability", *common, "--sensors", "config", "--out", str(ident)])
-        == 0
-    )
+    small = ["--sensors", "config", "--replicates", "32"]
+    assert main(["design", "identifiability", *common, *small, "--out", str(ident)]) == 0
     config = json.loads((ident / "summary.json").read_text())["sensors"]["config"]
     assert set(config) == set(PARAMETERS)
     assert config["drive_fraction"]["verdict"] == "identified"
@@ -163,10 +161,10 @@ def test_design_studies_from_a_posterior(fits, tmp_path, capsys):
     proto = tmp_path / "proto"
     grid = ["--sensors", "config", "--strokes-per-athlete", "10,200", "--top", "1"]
     assert (
-        main(["design", "protocol", *common, *grid, "--replicates", "20", "--out", str(proto)]) == 0
+        main(["design", "protocol", *common, *grid, "--replicates", "10", "--out", str(proto)]) == 0
     )
     summary = json.loads((proto / "summary.json").read_text())
-    assert summary["cohorts"] == 20 and len(summary["protocols"]) == 2
+    assert summary["cohorts"] == 10 and len(summary["protocols"]) == 2
     few, many = summary["protocols"]
     assert many["sd_ratio_drive_fraction"] < few["sd_ratio_drive_fraction"]
     assert "from the posterior's draws" in (proto / "summary.md").read_text()

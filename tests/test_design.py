@@ -134,6 +134,17 @@ def test_identifiability_rerun_is_identical_and_other_studies_are_refused(identi
     assert err.count("\n") == 0 and "--force" in err and str(out) in err
 
 
+def test_identifiability_at_fewer_prior_draws(identifiability, tmp_path):
+    """`--replicates N`: the study's prior draws of one athlete (128 by default)."""
+    args, out = identifiability
+    assert json.loads((out / "summary.json").read_text())["points"] == 128
+    fewer = [a if a != str(out) else str(tmp_path / "fewer") for a in args]
+    assert main([*fewer, "--replicates", "16"]) == 0
+    summary = json.loads((tmp_path / "fewer" / "summary.json").read_text())
+    assert summary["points"] == 16  # every draw's strokes solve on this design
+    assert summary["sensors"]["hull_imu"]["alpha"]["verdict"] == "prior"
+
+
 def test_design_input_errors_are_one_line(tmp_path, capsys):
     table = _design_table(tmp_path).as_posix()
     seed = str(MODELS / "seed_hull_imu.toml")

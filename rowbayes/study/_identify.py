@@ -78,6 +78,7 @@ def identifiability_study(
     progress: bool = True,
     sensors: str | None = None,
     seed: int = 0,
+    replicates: int = POINTS,
     tree=None,
 ) -> str:
     """Run the study (module docstring) into ``folder`` (a :class:`StudyFolder`) and return
@@ -89,10 +90,10 @@ def identifiability_study(
     ``sd_ratio.png`` and ``profiles.png``."""
     sets = sensor_sets(spec, table, sensors)
     model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
-    u, rates, counts = design_points(model, table, POINTS, seed)
+    u, rates, counts = design_points(model, table, replicates, seed)
     n_bins = rates.shape[1]
     mu, J = model.at(np.repeat(u, n_bins, 0), rates.ravel())
-    J = J.reshape(POINTS, n_bins, *J.shape[1:])
+    J = J.reshape(replicates, n_bins, *J.shape[1:])
     valid = np.isfinite(J).all(axis=(1, 2, 3))
     rows, budget_rows, eigen_rows, corr_rows, profile_rows = [], [], [], [], []
     sensitivity_rows = []
