@@ -194,10 +194,10 @@ def protocol_unit(job: ProtocolJob, set_name: str) -> pd.DataFrame:
     sh = _shared(job)
     model, u, ok = sh.model, sh.u, sh.ok
     feats = dict(job.sets)[set_name]
+    idx = model.select(feats)
     grid = itertools.product(job.rate_sets, job.strokes, job.noise, job.sessions)
     rows = []
     for rs, n, factor, n_sessions in grid:
-        idx = model.select(feats)
         counts = np.full(len(rs), n / len(rs))
         jac = np.stack([sh.J[r][:, idx] for r in rs], axis=1)  # [point, rate, feature, param]
         sigma = factor * model.sigma[idx]
