@@ -86,20 +86,16 @@ def _drive_timing(ss: StrokeSet) -> tuple[float, float, float]:
 # Below 34 spm drives are shorter than recoveries on the water (drive fractions 0.3-0.5,
 # Kleshnev's rhythm): there a session's drive timing tells its direction of travel, and a
 # reading the other way with a longer drive confirms a direction the asymmetry gives only
-# weakly. (Up to 2026-12-18 the timing was checked below 30 spm only: the seed preset at 30
-# spm with drives of 0.32-0.40 of the stroke was read backwards, drive fraction 0.60-0.68.)
+# weakly (benchmarks/direction_sweep.py measures it).
 _TIMING_RATE_SPM = 34.0
-#: A first reading with a finish in over 90 % of its strokes and a drive under this share of
-#: the stroke [-] is not read the other way: 0.4 below 30 spm, 0.5 from 30 to 34 spm, where
-#: drives are longer (read backwards, a drive of d reads about 1 - d).
-_TIMING_CLEAN = ((30.0, 0.4), (_TIMING_RATE_SPM, 0.5))
 
 
 def _clean_timing(df: float, found: float, rate: float) -> bool:
-    """Whether a first reading's drive timing (:func:`_drive_timing`) is a slow stroke's as
-    it stands (:data:`_TIMING_CLEAN`), so that it is not read the other way."""
-    limit = next((d for r, d in _TIMING_CLEAN if rate < r), 0.0)
-    return bool(df < limit and found > 0.9)
+    """Whether a first reading's drive timing (:func:`_drive_timing`) below 34 spm is a slow
+    stroke's as it stands, so that it is not read the other way: a finish in over 90 % of its
+    strokes and a drive under 0.4 of the stroke below 30 spm, under 0.5 from 30 spm, where
+    drives are longer (read backwards, a drive of d reads about 1 - d)."""
+    return bool(df < (0.4 if rate < 30.0 else 0.5) and found > 0.9)
 
 
 #: Forward asymmetry (rowbayes.signal.forward_asymmetry) weaker than this is reported as an

@@ -88,6 +88,8 @@ def identifiability_study(
     sensor set and parameter), ``sensitivity.csv`` (per feature and parameter),
     ``budget.csv``, ``eigen.csv``, ``correlations.csv``, ``profiles.csv``; plots
     ``sd_ratio.png`` and ``profiles.png``."""
+    from tqdm import tqdm
+
     sets = sensor_sets(spec, table, sensors)
     model = local_model(spec, table, [f for feats in sets.values() for f in feats], tree)
     u, rates, counts = design_points(model, table, replicates, seed)
@@ -99,8 +101,6 @@ def identifiability_study(
     sensitivity_rows = []
     names = model.names
     budget = error_budget(spec.preset)
-    from tqdm import tqdm
-
     for set_name, feats in tqdm(
         sets.items(), desc="sensor sets", unit="set", disable=not progress, leave=False
     ):

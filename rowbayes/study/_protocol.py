@@ -139,6 +139,7 @@ _SHARED: dict[str, _Shared] = {}
 
 
 def _shared(job: ProtocolJob) -> _Shared:
+    """``job``'s shared computation, made once per process (the last study's is kept)."""
     key = job.key()
     if key not in _SHARED:
         _SHARED.clear()
@@ -147,6 +148,8 @@ def _shared(job: ProtocolJob) -> _Shared:
 
 
 def _compute_shared(job: ProtocolJob) -> _Shared:
+    """The cohorts, their metric, Jacobians and random numbers, in one fixed order of draws
+    from ``job.seed`` (so every process makes the same)."""
     features = [f for _, feats in job.sets for f in feats]
     model = local_model(job.spec, job.table, features, job.tree)
     n_athletes = job.table["athlete_id"].astype(str).nunique()

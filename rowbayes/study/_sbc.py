@@ -184,9 +184,8 @@ class _Fit:
             return out["values"], out["stats"]["diverging"].sum()
 
         # A chain per device: vectorized in lockstep, a replicate's chains each waited for the
-        # longer tree (12 athletes, 2 chains, 2 cores: 2.92 -> 2.30 s per replicate;
-        # benchmarks/LOG.md). The draws differ in the last bits with the number of devices,
-        # which a study fixes (STUDY_HOST_DEVICES).
+        # longer tree (benchmarks/LOG.md). The draws differ in the last bits with the number
+        # of devices, which a study fixes (STUDY_HOST_DEVICES).
         self._run = jax.pmap(lane, axis_name=CHAIN_AXIS)
         self._truth_ll = jax.jit(
             jax.vmap(lambda y, truth, mask: log_likelihood(dc_replace(data, mask=mask), truth, y))
