@@ -13,7 +13,7 @@ catch).
 
 from __future__ import annotations
 
-from functools import partial
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -59,14 +59,51 @@ JERK_BAND_HZ = 5.0  # jerk of the stroke-scale surge acceleration: below sensor 
 _N_HARMONICS = 40  # stroke harmonics evaluated: 10 Hz at strokes up to 4 s (15 spm)
 
 
-def _weights(period, drive_fraction, n_drive: int, n_phase: int):
+@cache
+def _rules(n_drive: int, n_phase: int) -> dict[str, np.ndarray]:
+    """The phase grid's quadrature rules as constant vectors and matrices, each a coefficient
+    of the drive step h_d = δT/n_drive or the recovery step h_r = (1 − δ)T/n_recovery.
+
+    Written out once here, every integral below is a product with a stroke's values: no
+    shifted copies of them, which on a batch of strokes (the likelihood's gradient) would be
+    many small kernels. Step i runs from point i to point i + 1 (the last back to point 0).
+    """
     n_rec = n_phase - n_drive
-    return jnp.concatenate(
-        [
-            jnp.full(n_drive, drive_fraction * period / n_drive),
-            jnp.full(n_rec, (1.0 - drive_fraction) * period / n_rec),
-        ]
-    )
+    j = np.arange(n_phase)
+    step_d = (j < n_drive).astype(float)  # steps of length h_d, the others h_r
+    # periodic trapezoid weight of each point, (w_{j-1} + w_j) / 2, as a·h_d + b·h_r
+    node_d = 0.5 * (step_d + np.roll(step_d, 1))
+    node_r = 0.5 * ((1.0 - step_d) + np.roll(1.0 - step_d, 1))
+    # ∫ over the recovery (finish to the next catch, point 0) per h_r: the trapezoid rule
+    # with its Euler–Maclaurin end correction −h²/12 (x'(b) − x'(a)), x' by one-sided
+    # second-order differences at the finish (points n_drive…+2) and the catch (0, -1, -2)
+    rec = np.zeros(n_phase)
+    rec[n_drive + 1 :] = 1.0
+    rec[n_drive] = rec[0] = 0.5
+    slope_start = np.zeros(n_phase)
+    slope_start[[n_drive, n_drive + 1, n_drive + 2]] = (-3.0, 4.0, -1.0)
+    slope_end = np.zeros(n_phase)
+    slope_end[[0, n_phase - 1, n_phase - 2]] = (3.0, -4.0, 1.0)
+    # speed from the acceleration a at the recovery's points n_drive…: v_k = Σ_{i<k} w_i
+    # (a_i + a_{i+1}) / 2 (the trapezoid rule from the catch), rows as a·h_d + b·h_r
+    speed_d = np.zeros((n_rec, n_phase))
+    speed_r = np.zeros((n_rec, n_phase))
+    for row, k in enumerate(range(n_drive, n_phase)):
+        for i in range(k):
+            target = speed_d if i < n_drive else speed_r
+            target[row, i] += 0.5
+            target[row, i + 1] += 0.5
+    return {
+        "node_d": node_d,
+        "node_r": node_r,
+        "rec_integral": rec - (slope_end - slope_start) / 24.0,
+        "rec_interior": (j > n_drive).astype(float),  # the recovery's points inside it
+        "time_d": np.minimum(j, n_drive).astype(float),  # t_j = Σ_{i<j} w_i
+        "time_r": np.maximum(j - n_drive, 0).astype(float),
+        "speed_d": speed_d,
+        "speed_r": speed_r,
+        "n_rec": n_rec,
+    }
 
 
 def stroke_features(curves, period, drive_fraction, *, n_drive: int) -> dict[str, jax.Array]:
@@ -126,29 +163,24 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
     axis of 3, a slow layout.
     """
     n_phase = acc.shape[0]
-    w = _weights(period, drive_fraction, n_drive, n_phase)  # step i: point i to point i + 1
-    wn = 0.5 * (w + jnp.roll(w, 1))  # periodic trapezoid weight of each point
+    q = _rules(n_drive, n_phase)
+    h_d = drive_fraction * period / n_drive  # the drive's and the recovery's steps [s]
+    h_r = (1.0 - drive_fraction) * period / q["n_rec"]
+    wn = h_d * q["node_d"] + h_r * q["node_r"]  # periodic trapezoid weight of each point
     rec = jnp.arange(n_phase) >= n_drive
-    w_rec = jnp.where(rec, w, 0.0)
-    t_rec = jnp.sum(w_rec)
+    t_rec = q["n_rec"] * h_r
 
-    def tmean(x, weights, total):
-        return jnp.sum(weights * x) / total
-
-    h_rec = w[-1]  # the recovery's (uniform) step [s]
+    def tmean(x):
+        return jnp.sum(wn * x) / period
 
     def rec_integral(x):
         """∫ x dt over the recovery, finish to the next catch (x[0]), for an x smooth inside
-        it: the trapezoid rule with its Euler–Maclaurin end correction −h²/12 (x'(b) − x'(a)),
-        x' by one-sided second-order differences — fourth order where the plain trapezoid
-        is second (0.2 stroke-noise sd of pitch-rate RMS at 16 points per phase)."""
-        trapezoid = jnp.sum(w_rec * 0.5 * (x + jnp.roll(x, -1)))
-        i = n_drive
-        slope_start = -3.0 * x[i] + 4.0 * x[i + 1] - x[i + 2]  # x'(a) · 2h
-        slope_end = 3.0 * x[0] - 4.0 * x[-1] + x[-2]  # x'(b) · 2h
-        return trapezoid - h_rec / 24.0 * (slope_end - slope_start)
+        it: the trapezoid rule with its Euler–Maclaurin end correction, fourth order where
+        the plain trapezoid is second (0.2 stroke-noise sd of pitch-rate RMS at 16 points per
+        phase)."""
+        return h_r * jnp.dot(q["rec_integral"], x)
 
-    pitch_c = pitch - tmean(pitch, wn, period)
+    pitch_c = pitch - tmean(pitch)
     rec_rate_rms = jnp.sqrt(rec_integral(rate**2) / t_rec)
     rec_pitch_rms = jnp.sqrt(rec_integral(pitch_c**2) / t_rec)
     pitch_rec = jnp.where(rec | (jnp.arange(n_phase) == 0), pitch, jnp.nan)
@@ -162,14 +194,12 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
     neg = jnp.minimum(acc, 0.0)
     at_finish = jnp.minimum(2.0 * acc[n_drive + 1] - acc[n_drive + 2], 0.0)
     at_catch = jnp.minimum(2.0 * acc[-1] - acc[-2], 0.0)
-    left = neg.at[n_drive].set(at_finish)  # each step's start value
-    right = jnp.roll(neg, -1).at[-1].set(at_catch)  # and its end value
-    check = -jnp.sum(w_rec * 0.5 * (left + right))
-    acc_rms = jnp.sqrt(tmean(acc**2, wn, period))
+    check = -h_r * (0.5 * (at_finish + at_catch) + jnp.dot(q["rec_interior"], neg))
+    acc_rms = jnp.sqrt(tmean(acc**2))
 
     # Spectra on the stroke harmonics f_k = k / T (a DFT on the non-uniform phase grid), up to
     # 10 Hz or the grid's Nyquist frequency, whichever is lower.
-    t = jnp.cumsum(w) - w
+    t = h_d * q["time_d"] + h_r * q["time_r"]
     f = jnp.arange(1, _N_HARMONICS + 1) / period
     f_nyq = jnp.minimum(
         0.5 * n_drive / (drive_fraction * period),
@@ -181,7 +211,7 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
 
     # |∫ x e^{-iωt} dt|² per harmonic, of acceleration and pitch rate together: one pass over
     # the cos/sin tables (XLA would otherwise recompute them for each signal's reductions).
-    wx = jnp.stack([wn * (x - tmean(x, wn, period)) for x in (acc, rate)])[:, None, :]
+    wx = jnp.stack([wn * (x - tmean(x)) for x in (acc, rate)])[:, None, :]
     p_acc, p_rate = jnp.sum(wx * cos[None], axis=2) ** 2 + jnp.sum(wx * sin[None], axis=2) ** 2
 
     # Jerk from the band-limited acceleration (Parseval): the model's slide acceleration jumps
@@ -192,11 +222,11 @@ def channel_features(acc, pitch, rate, period, drive_fraction, *, n_drive: int):
     hf = usable & (f >= HF_BAND_HZ[0])
     hf_energy = jnp.sum(jnp.where(hf, p_rate, 0.0)) / jnp.sum(jnp.where(usable, p_rate, 0.0))
 
-    # drift-free speed change within the stroke (trapezoid rule, periodic across the catch)
-    a0 = acc - tmean(acc, wn, period)
-    v_rel = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (a0 + jnp.roll(a0, -1)) * w)])[:-1]
-    # the recovery ends at the next catch, where v_rel returns to v_rel[0] = 0
-    speed_loss = v_rel[n_drive] - jnp.minimum(jnp.min(jnp.where(rec, v_rel, jnp.inf)), 0.0)
+    # drift-free speed change within the stroke (trapezoid rule from the catch) at the
+    # recovery's points; it ends at the next catch, where the speed returns to its start, 0
+    a0 = acc - tmean(acc)
+    v_rec = h_d * (q["speed_d"] @ a0) + h_r * (q["speed_r"] @ a0)
+    speed_loss = v_rec[0] - jnp.minimum(jnp.min(v_rec), 0.0)
 
     return {
         "recovery_pitch_rate_rms": rec_rate_rms,

@@ -34,6 +34,7 @@ RK4 keeps its fourth order whatever the drive fraction.
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import equinox as eqx
@@ -355,47 +356,70 @@ class KinematicsBasis(eqx.Module):
     fraction within a few hundredths of δ₀ costs no pitch solve either (features within
     0.05 % of a direct solve at δ₀ ± 0.04 on the seed preset). Batch it over leading axes like
     Params.
+
+    The terms are one array, each term's Kinematics flattened into a row, so that :meth:`at`
+    is one contraction of the terms' coefficients with it. Its gradient in the blend, the
+    drive fraction and the thrust is then one product, where a sum per field and term would
+    be some hundred small kernels in a likelihood's gradient.
     """
 
-    base: Kinematics
-    delta: Kinematics
+    # [..., term, length]: base, delta (then ∂base/∂δ, ∂delta/∂δ, ½ ∂²base/∂δ², ½ ∂²delta/∂δ²)
+    terms: jax.Array
     peak_force: jax.Array  # thrust_scale(p) [N] of the Params the basis was solved for
     drive0: jax.Array  # δ₀ [-], the drive fraction the basis was solved at
-    d_base: Kinematics | None = None  # ∂base/∂δ at δ₀
-    d_delta: Kinematics | None = None  # ∂delta/∂δ at δ₀
-    d2_base: Kinematics | None = None  # ½ ∂²base/∂δ² at δ₀
-    d2_delta: Kinematics | None = None  # ½ ∂²delta/∂δ² at δ₀
+    layout: tuple = eqx.field(static=True)  # (treedef of a Kinematics, size of each leaf)
+
+    @classmethod
+    def from_terms(cls, terms: list[Kinematics], peak_force, drive0) -> KinematicsBasis:
+        """The basis of the Kinematics ``terms`` [base, delta] or [base, delta, ∂base/∂δ,
+        ∂delta/∂δ, ½ ∂²base/∂δ², ½ ∂²delta/∂δ²] (leaves with the same leading axes)."""
+        leaves, treedef = jax.tree.flatten(terms[0])
+        sizes = tuple(leaf.shape[-1] for leaf in leaves)
+        rows = [jnp.concatenate(jax.tree.leaves(t), axis=-1) for t in terms]
+        return cls(
+            jnp.stack(rows, axis=-2), jnp.asarray(peak_force), jnp.asarray(drive0), (treedef, sizes)
+        )
+
+    def _unflatten(self, flat) -> Kinematics:
+        treedef, sizes = self.layout
+        cuts = np.cumsum(sizes)[:-1]
+        return jax.tree.unflatten(treedef, jnp.split(flat, cuts, axis=-1))
+
+    def term(self, i: int) -> Kinematics:
+        """Term ``i`` as a Kinematics (0 base, 1 delta, 2–5 the drive fraction's terms)."""
+        return self._unflatten(self.terms[..., i, :])
+
+    @property
+    def base(self) -> Kinematics:
+        """The kinematics at recovery blend 0 (and the basis' thrust and drive fraction)."""
+        return self.term(0)
+
+    @property
+    def delta(self) -> Kinematics:
+        """The change of the kinematics from recovery blend 0 to 1."""
+        return self.term(1)
+
+    @property
+    def drive_derivative(self) -> bool:
+        """Whether the basis holds the drive fraction's Taylor terms."""
+        return self.terms.shape[-2] == 6
 
     def at(self, p: Params) -> Kinematics:
         """The kinematics of ``p``, which must differ from the basis' Params only in α, β,
         k_drag, the recovery blend, the peak force and, if the basis has its derivatives, the
         drive fraction (none of this is checked)."""
-        w = p.recovery_blend
-        k = jax.tree.map(lambda b, d: b + w * d, self.base, self.delta)
-        if self.d_base is None:
+        w = jnp.asarray(p.recovery_blend, dtype=self.terms.dtype)
+        if not self.drive_derivative:
             scale = thrust_scale(p) / self.peak_force
-        else:  # the thrust's change with δ is in d_base (an impulse norm's too)
+            coef = [jnp.ones_like(w), w]
+        else:  # the thrust's change with δ is in the drive terms (an impulse norm's too)
             scale = thrust_scale(replace(p, drive_fraction=self.drive0)) / self.peak_force
             e = p.drive_fraction - self.drive0
-            k = jax.tree.map(
-                lambda x, b1, d1, b2, d2: x + e * (b1 + w * d1) + e * e * (b2 + w * d2),
-                k,
-                self.d_base,
-                self.d_delta,
-                self.d2_base,
-                self.d2_delta,
-            )
-        return Kinematics(
-            h=k.h,
-            thrust=tuple(scale * F for F in k.thrust),
-            slide_acc=k.slide_acc,
-            slide=k.slide,
-            slide_vel=k.slide_vel,
-            theta=k.theta,
-            omega=k.omega,
-            theta_nodes=k.theta_nodes,
-            omega_nodes=k.omega_nodes,
-        )
+            coef = [jnp.ones_like(w), w, e, e * w, e * e, e * e * w]
+        coef = jnp.stack(jnp.broadcast_arrays(*coef), axis=-1)  # [..., term]
+        k = self._unflatten(jnp.einsum("...t,...tl->...l", coef, self.terms))
+        scale = jnp.expand_dims(scale, -1)
+        return dataclasses.replace(k, thrust=tuple(scale * F for F in k.thrust))
 
 
 def kinematics_basis(
@@ -430,13 +454,12 @@ def _basis(
         return jax.tree.map(lambda a: a[0], t), jax.tree.map(lambda a: a[1] - a[0], t)
 
     if not drive_derivative:
-        k0, delta = split(both(d0))
-        return KinematicsBasis(k0, delta, jnp.asarray(thrust_scale(p)), d0)
+        return KinematicsBasis.from_terms(list(split(both(d0))), thrust_scale(p), d0)
     h = _DRIVE_STEP
     lo, mid, hi = (split(k) for k in _unstack(jax.vmap(both)(d0 + jnp.array([-h, 0.0, h]))))
     d1 = jax.tree.map(lambda a, b: (b - a) / (2 * h), lo, hi)
     d2 = jax.tree.map(lambda a, m, b: (a - 2 * m + b) / (2 * h * h), lo, mid, hi)
-    return KinematicsBasis(*mid, jnp.asarray(thrust_scale(p)), d0, d1[0], d1[1], d2[0], d2[1])
+    return KinematicsBasis.from_terms([*mid, *d1, *d2], thrust_scale(p), d0)
 
 
 _DRIVE_STEP = 0.03  # central-difference half-width in the drive fraction [-]
