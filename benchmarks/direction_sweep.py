@@ -4,8 +4,9 @@ For each preset, stroke rate and drive fraction, one 60 s session of the multibo
 with the seed's mock-real IMU noise goes through `rowbayes.pipeline.analyze_file` (no
 `--forward`), and its median measured drive fraction (strokes after 15 s) is compared with the
 truth. A session read backwards measures about 1 - d. Prints one line per session that reads
-wrong or that the report marks (`direction_from_timing`, `direction_uncertain`), then the
-counts. A measurement, not a test (benchmarks/LOG.md, 2026-12-18 fifth session).
+wrong or that the report marks (`direction_from_timing`, `direction_uncertain`,
+`finish_without_step`), then the counts. A measurement, not a test (benchmarks/LOG.md,
+2026-12-18 fifth and sixth sessions).
 
     .venv/bin/python benchmarks/direction_sweep.py [--presets seed,8+,1x]
 """
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--presets", default="seed,8+,1x")
     args = ap.parse_args()
     wrong = backwards = silent = n = 0
+    no_step = {True: 0, False: 0}  # sessions without a finish step, by whether they read wrong
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.presets.split(","):
             for rate in RATES:
@@ -56,14 +58,22 @@ def main() -> None:
                     wrong += bad
                     backwards += flipped
                     silent += flipped and not warned
-                    if bad or warned or report.get("direction_from_timing"):
+                    stepless = bool(report.get("finish_without_step"))
+                    if stepless:
+                        no_step[bool(bad)] += 1
+                    if bad or warned or stepless or report.get("direction_from_timing"):
                         print(
                             f"{name} {rate:.0f} spm, drive {d:.2f}: measured {measured:.3f}"
                             f"{' WRONG' if bad else ''}{' (backwards)' if flipped else ''}; "
                             f"direction_from_timing={report.get('direction_from_timing', 0)} "
-                            f"direction_uncertain={report.get('direction_uncertain', 0)}"
+                            f"direction_uncertain={report.get('direction_uncertain', 0)} "
+                            f"finish_without_step={report.get('finish_without_step', 0)}"
                         )
     print(f"{n} sessions: {wrong} wrong, {backwards} read backwards ({silent} without a warning)")
+    print(
+        f"finish without a step: {no_step[True] + no_step[False]} sessions, "
+        f"{no_step[True]} of them read wrong, {no_step[False]} right"
+    )
 
 
 if __name__ == "__main__":

@@ -659,18 +659,32 @@ def _cmd_analyze(args) -> int:
             f"{k}={v}" for k, v in report.items() if k != "file" and (v or k == "skipped_at_start")
         )
         print(f"{path}: {cleaned}", file=sys.stderr)
-        if report.get("direction_uncertain"):
-            print(
-                f"{path}: WARNING the direction of travel is uncertain from the acceleration "
-                "and the drive timing; a session read backwards has every feature wrong: pass "
-                "--forward AXIS (the sensor axis pointing to the bow, e.g. +x) if the mounting "
-                "is known",
-                file=sys.stderr,
-            )
+        _warn_about(path, report)
     table = pd.concat(frames, ignore_index=True)
     write_table(table, out, force=args.force)
     print(f"wrote {out}: {len(table)} strokes from {len(args.files)} file(s)", file=sys.stderr)
     return 0
+
+
+def _warn_about(path, report: dict) -> None:
+    """The warnings of an analysed sensor file's report (:func:`~rowbayes.pipeline.analyze_file`)
+    that make its features doubtful, one line each on stderr."""
+    if report.get("direction_uncertain"):
+        print(
+            f"{path}: WARNING the direction of travel is uncertain from the acceleration "
+            "and the drive timing; a session read backwards has every feature wrong: pass "
+            "--forward AXIS (the sensor axis pointing to the bow, e.g. +x) if the mounting "
+            "is known",
+            file=sys.stderr,
+        )
+    if report.get("finish_without_step"):
+        print(
+            f"{path}: WARNING the mean stroke has no step at the finish, so each finish is "
+            "the sharpest bend of its drive, which may come before the finish: drive "
+            "fractions near 0.5 can read up to 0.1 short, and the recovery features with "
+            "them (a model that observes the drive fraction then infers it short)",
+            file=sys.stderr,
+        )
 
 
 def _fit_inputs(paths: list[str], out: Path, columns, skip_start: float = 0.0):
@@ -725,6 +739,7 @@ def _fit_inputs(paths: list[str], out: Path, columns, skip_start: float = 0.0):
                 + (f" ({skipped} at the start skipped)" if skipped is not None else ""),
                 file=sys.stderr,
             )
+            _warn_about(f, report)
         frames.append(table)
     if not frames:
         raise InputError("no input files", fix="give a features table, sensor files or a folder")

@@ -152,7 +152,7 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
     confirms it with a longer drive: :func:`_confirms`) is counted in ``direction_uncertain``.
     """
     from .signal import hull_signals
-    from .strokes import segment
+    from .strokes import finish_step, segment
 
     forward = _forward_vector(forward)
 
@@ -204,6 +204,8 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
             elif weak and not slow:
                 report["direction_uncertain"] += 1
         report["segments"] += 1
+        if finish_step(hs.t, hs.surge_acc, ss.t_start, ss.period, hs.fs) is None:
+            report["finish_without_step"] += 1
         report["gyro_bias_calibrated"] += int(bool(hs.report.get("bias_found", False)))
         sets.append(ss)
     if not sets:
@@ -224,7 +226,7 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
     the same finish detection and phase-grid resampling as an IMU session; the catches are the
     export's. Quiske has no pitch channel: pitch and pitch rate are NaN (masked downstream).
     """
-    from .strokes import segment
+    from .strokes import finish_step, segment
 
     period = 60.0 / np.asarray(q.stroke_rate_spm, dtype=float)
     n = period.size
@@ -251,6 +253,7 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
         n_recovery=n_recovery,
         catches=starts,
     )
+    t_seg, period_seg = ss.t_start, ss.period  # on the clock of t, for finish_step
     # a stroke without a rate is dropped; one whose curve the reader set to NaN keeps its rate
     # and speed, with NaN curve features
     keep = np.isfinite(period)[: ss.n_strokes]
@@ -267,6 +270,8 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
         channels=ss.channels,
     )
     report = {"strokes_in_file": int(n), "strokes_with_bad_curves": int(n - good.sum())}
+    if finish_step(t, np.nan_to_num(acc), t_seg, period_seg, _QUISKE_FS) is None:
+        report["finish_without_step"] = 1
     return ss, report
 
 

@@ -268,6 +268,26 @@ def test_simulate_gps_and_power_round_trip(tmp_path):
 # the real Quiske samples end to end: analyze → fit with the single-scull phone config
 
 
+def test_a_finish_without_a_step_is_warned(tmp_path, capsys):
+    """With a drive of 0.50 the simulator's mean stroke has no step at the finish (the 8+ at
+    31 spm), so the detector takes a bend of the drive and the drive fraction reads short:
+    `analyze` says so. With a drive of 0.45 (the seed preset at 30 spm) the step is there
+    and nothing is said."""
+    half = replace(preset("8+"), stroke_rate_spm=31.0, drive_fraction=0.50)
+    path = _session(tmp_path, half, SEED_MOCK_REAL, seconds=60.0, seed=31)
+    df, rep = analyze_file(path)
+    assert rep["finish_without_step"] == 1
+    assert df[df.t_start > 15.0].drive_fraction.median() < 0.47  # the bias it warns of
+    out = tmp_path / "half.csv"
+    assert main(["analyze", str(path), "--out", str(out)]) == 0
+    assert "WARNING the mean stroke has no step at the finish" in capsys.readouterr().err
+    usual = replace(preset("seed"), stroke_rate_spm=30.0, drive_fraction=0.45)
+    path = _session(tmp_path, usual, SEED_MOCK_REAL, seconds=60.0, seed=30)
+    df, rep = analyze_file(path)
+    assert "finish_without_step" not in rep
+    assert df[df.t_start > 15.0].drive_fraction.median() == pytest.approx(0.45, abs=0.01)
+
+
 def test_quiske_samples_fit_the_single_1x_phone_config(tmp_path, data_dir, capsys):
     """All four shipped Quiske exports (assumed one single sculler, docs/inference.md#configs;
     `_left.csv`'s curves are all cut at 255 characters, so only its rate and speed count)

@@ -36,7 +36,7 @@ from ..signal import block_mean, runs, zero_phase_bandpass, zero_phase_lowpass
 from ._means import stroke_means
 from ._strokeset import QUALITY_FLAGS, StrokeSet, phase_grid
 
-__all__ = ["detect_catches", "detect_finishes", "segment"]
+__all__ = ["detect_catches", "detect_finishes", "finish_step", "segment"]
 
 _SAMPLES_PER_CYCLE = 64  # resolution of the rate-warped time axis used to find catch candidates
 
@@ -453,13 +453,17 @@ def _jump_kernel(w: int) -> np.ndarray:
     return np.concatenate([-left, right])
 
 
+#: Where :func:`detect_finishes` looks for the finish: fractions of the stroke after its catch.
+FINISH_SEARCH = (0.2, 0.75)
+
+
 def detect_finishes(
     t,
     surge_acc,
     catches,
     fs: float,
     *,
-    search: tuple[float, float] = (0.2, 0.75),
+    search: tuple[float, float] = FINISH_SEARCH,
     half_window: float = 0.15,
     tolerance: float = 0.04,
     min_contrast: float = 2.5,
@@ -547,7 +551,7 @@ def detect_finishes(
         return (t_break - c[:-1]) / T, J[rows, j], a1 / np.maximum(typical, 1e-300)
 
     frac, jump, contrast = scan(np.full(T.size, search[0]), np.full(T.size, search[1]), None)
-    step = _mean_stroke_step(t[0], x, c, fs, search)
+    step = _mean_stroke_step(t[0], x, c[:-1], T, fs, search)
     if step is None:
         sign = 1.0 if np.median(jump) >= 0 else -1.0
         ref = _running_median(frac, np.ones(T.size, dtype=bool), default_fraction)
@@ -567,20 +571,40 @@ def detect_finishes(
     return c[:-1] + np.where(found, frac, fill) * T, found
 
 
-def _mean_stroke_step(t0: float, x: np.ndarray, c: np.ndarray, fs: float, search):
+def finish_step(t, surge_acc, t_start, period, fs: float) -> tuple[float, float] | None:
+    """(drive fraction [-], sign) of a step at the finish in a session's mean stroke (the
+    surge acceleration averaged at equal phases of the strokes that start at ``t_start``
+    [s] and last ``period`` [s]), or None where it has none.
+
+    :func:`detect_finishes` places each finish near this step. Without one, each finish is
+    the sharpest bend of its stroke's drive, which at a drive fraction near 0.5 may come well
+    before the finish (drives of 0.50 read 0.38–0.46 in benchmarks/direction_sweep.py).
+    """
+    t = np.asarray(t, dtype=float)
+    return _mean_stroke_step(
+        t[0],
+        np.asarray(surge_acc, dtype=float),
+        np.asarray(t_start, dtype=float),
+        np.asarray(period, dtype=float),
+        fs,
+        FINISH_SEARCH,
+    )
+
+
+def _mean_stroke_step(t0: float, x: np.ndarray, start, T, fs: float, search):
     """(drive fraction [-], sign) of a step in the session's mean stroke (the acceleration
-    averaged at equal phases of its strokes) in ``search``, or None where it has none.
+    averaged at equal phases of the strokes starting at ``start`` and lasting ``T``) in
+    ``search``, or None where it has none.
 
     A step, not a kink or a bend (:func:`_step_near`, fits of 40 and 60 ms), of at least a
     tenth of the mean stroke's range there. Strokes whose finish moves between them smear it,
     and then there is none.
     """
-    T = np.diff(c)
     if T.size < 3:
         return None
     L = int(round((search[1] - search[0]) * float(np.median(T)) * fs)) + 1
     phase = np.linspace(search[0], search[1], L)
-    mean = _at_times(x[None], t0, fs, c[:-1, None] + phase * T[:, None])[0].mean(axis=0)
+    mean = _at_times(x[None], t0, fs, start[:, None] + phase * T[:, None])[0].mean(axis=0)
     w = max(3, int(round(0.04 * fs)))
     if L < 6 * w:
         return None
