@@ -2,6 +2,7 @@
 
 import dataclasses
 import re
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -540,6 +541,18 @@ def test_kinematics_basis_batches_and_checks_its_grid():
         for r in rates
     ]
     np.testing.assert_allclose(got, want, rtol=1e-13)
+    # a batched basis and batched Params without vmap: the same kinematics, term by term
+    blends = jnp.array([0.0, 0.3, 1.2])
+    q = replace(base, stroke_rate_spm=rates, recovery_blend=blends, F_peak=base.F_peak * 1.1)
+    whole = basis.at(q)
+    for i in range(3):
+        pick = partial(jax.tree.map, lambda a, i=i: a[i] if jnp.ndim(a) else a)
+        one = pick(basis).at(pick(q))
+        for x, y in zip(jax.tree.leaves(whole), jax.tree.leaves(one), strict=True):
+            np.testing.assert_allclose(x[i], y, rtol=1e-14, atol=1e-14 * float(np.max(np.abs(y))))
+    # its terms as Kinematics: blend 0, and the change from 0 to 1
+    at0 = basis.at(replace(q, recovery_blend=jnp.zeros(3), F_peak=base.F_peak))
+    np.testing.assert_allclose(basis.base.theta_nodes, at0.theta_nodes, rtol=1e-15, atol=0)
     one = kinematics_basis(base, n_drive=8, n_recovery=8)
     with pytest.raises(ValueError, match="kinematics has 16 steps"):
         steady_state(base, n_drive=16, n_recovery=16, kinematics=one.at(base))
