@@ -681,7 +681,7 @@ def _warn_about(path, report: dict) -> None:
         print(
             f"{path}: WARNING the mean stroke has no step at the finish, so each finish is "
             "the sharpest bend of its drive, which may come before the finish: drive "
-            "fractions near 0.5 can read up to 0.1 short, and the recovery features with "
+            "fractions near 0.5 can read up to 0.12 short, and the recovery features with "
             "them (a model that observes the drive fraction then infers it short)",
             file=sys.stderr,
         )

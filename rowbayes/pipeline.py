@@ -149,7 +149,9 @@ def strokes_from_recording(rec, *, n_drive: int = 32, n_recovery: int = 32, forw
     its finishes and drive say so (:func:`_read_backwards`; the report counts
     ``direction_from_timing``). A segment whose direction neither settles (an asymmetry
     weaker than :data:`WEAK_ASYMMETRY`, and no reading the other way below 34 spm that
-    confirms it with a longer drive: :func:`_confirms`) is counted in ``direction_uncertain``.
+    confirms it with a longer drive: :func:`_confirms`) is counted in ``direction_uncertain``,
+    and one whose mean stroke has no step at the finish (:func:`~rowbayes.strokes.finish_step`:
+    its drive fractions are bends' readings) in ``finish_without_step``.
     """
     from .signal import hull_signals
     from .strokes import finish_step, segment
@@ -225,6 +227,7 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
     StrokeSet. The curves are laid end to end in time at their own stroke periods and go through
     the same finish detection and phase-grid resampling as an IMU session; the catches are the
     export's. Quiske has no pitch channel: pitch and pitch rate are NaN (masked downstream).
+    The report says ``finish_without_step`` where the mean stroke has no step at the finish.
     """
     from .strokes import finish_step, segment
 
@@ -242,10 +245,11 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
     frac = pos - np.floor(pos)
     acc = (1 - frac) * q.boat_acc[k, j0] + frac * q.boat_acc[k, j1]
     acc = np.where(good[k], acc, np.nan)
+    filled = np.nan_to_num(acc)
     nan = np.full_like(t, np.nan)
     ss = segment(
         t,
-        np.nan_to_num(acc),
+        filled,
         nan,
         nan,
         _QUISKE_FS,
@@ -270,7 +274,7 @@ def strokes_from_quiske(q, *, n_drive: int = 32, n_recovery: int = 32):
         channels=ss.channels,
     )
     report = {"strokes_in_file": int(n), "strokes_with_bad_curves": int(n - good.sum())}
-    if finish_step(t, np.nan_to_num(acc), t_seg, period_seg, _QUISKE_FS) is None:
+    if finish_step(t, filled, t_seg, period_seg, _QUISKE_FS) is None:
         report["finish_without_step"] = 1
     return ss, report
 
